@@ -1,0 +1,1 @@
+"""Three-way-catalyst conversion efficiency from AFR (thesis appendix D) and run statistics."""

@@ -1,0 +1,1 @@
+"""Drive cycles, vehicle dynamics, gearbox, driver and dyno test profiles; publishes throttle and load."""
