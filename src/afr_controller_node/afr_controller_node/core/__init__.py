@@ -1,0 +1,50 @@
+"""ROS-free AFR controller core: feedforward + PID, fuzzy-PID, NN (thesis chapters 5-6).
+
+``make_controller(kind, config)`` builds a controller from a YAML config (default ``config/controllers.yaml``).
+"""
+from __future__ import annotations
+
+from .base import AfrController, CleanSensors, SensorLike, clean_sensors
+from .feedforward import Feedforward, FeedforwardParams
+from .fuzzy import FuzzyParams, FuzzyPidController
+from .nn import NnController, NnParams, NnWeights, load_weights
+from .params import build, load_yaml
+from .pid import PidController, PidParams, thesis_gains_relative
+
+KINDS = ("pid", "fuzzy_pid", "nn")
+
+
+def load_params(config: str | dict | None = None, overrides: dict | None = None) -> dict:
+    """All parameter sections as frozen dataclasses: {'feedforward', 'pid', 'fuzzy', 'nn'}.
+
+    ``overrides`` maps section -> {field: plain value} (e.g. tuned gains, a desired AFR for a test).
+    """
+    cfg = load_yaml(config) if not isinstance(config, dict) else config
+    ov = overrides or {}
+    unknown = set(cfg) - {"feedforward", "pid", "fuzzy", "nn"}
+    if unknown:
+        raise ValueError(f"{sorted(unknown)[0]}: unknown config section")
+    return {
+        "feedforward": build(FeedforwardParams, "feedforward", cfg.get("feedforward"), ov.get("feedforward")),
+        "pid": build(PidParams, "pid", cfg.get("pid"), ov.get("pid")),
+        "fuzzy": build(FuzzyParams, "fuzzy", cfg.get("fuzzy"), ov.get("fuzzy")),
+        "nn": build(NnParams, "nn", cfg.get("nn"), ov.get("nn")),
+    }
+
+
+def make_controller(kind: str, config: str | dict | None = None, overrides: dict | None = None,
+                    nn_weights: NnWeights | None = None):
+    """Build the controller ``kind`` (pid | fuzzy_pid | nn) from the YAML config."""
+    p = load_params(config, overrides)
+    if kind == "pid":
+        return PidController(p["pid"], p["feedforward"])
+    if kind == "fuzzy_pid":
+        return FuzzyPidController(p["pid"], p["fuzzy"], p["feedforward"])
+    if kind == "nn":
+        return NnController(p["nn"], p["feedforward"], weights=nn_weights)
+    raise ValueError(f"controller: unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
+
+
+__all__ = ["AfrController", "CleanSensors", "SensorLike", "clean_sensors", "Feedforward", "FeedforwardParams",
+           "FuzzyParams", "FuzzyPidController", "NnController", "NnParams", "NnWeights", "load_weights",
+           "PidController", "PidParams", "thesis_gains_relative", "KINDS", "load_params", "make_controller"]

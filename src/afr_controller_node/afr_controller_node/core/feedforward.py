@@ -1,0 +1,113 @@
+"""Desired-AFR selector and speed-density feedforward fuel (thesis section 5.2, Fig 5.1 / Fig 5.2).
+
+The feedforward is the ECU's own estimate, computed from sensor-level signals only:
+
+    port air flow   mdot_air = V_d / (4 pi R T_man) * (s_m p_man - y_m) * omega      (Eq 3.14 with Eq 3.16)
+    base fuel       mdot_f   = mdot_air / (lambda_d * AFR_s)                          (Eq 6.6)
+
+``V_d/(4 pi)`` per rad is the 4-stroke "one intake per two revolutions" (Eq 3.14 writes it as N/120 with N in
+rpm). The volumetric-efficiency form ``eta_vol p_man = s_m p_man - y_m`` is Hendricks et al. (1996) Eq 3.16; the
+thesis gives no numeric s_m, y_m, so the ECU uses the published mean-value coefficients of Hendricks & Sorenson
+(SAE 900616: s = 0.961, y = 0.0422 bar) as its *calibration estimate*. It deliberately does not read the plant's
+own volumetric efficiency: the residual mismatch is what the feedback loop (PID integral, NN training) removes,
+exactly as on a real engine.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import CleanSensors
+from .params import check_range
+
+
+@dataclass(frozen=True)
+class FeedforwardParams:
+    """ECU calibration for the base fuel (SI units)."""
+
+    displacement_m3: float = 2.351e-3          # 4G64 workshop manual (thesis Table 4.1)
+    n_cylinders: int = 4                       # in-line 4 (thesis Table 4.1); V_d is the total displacement
+    ve_slope: float = 0.961                    # s_m [-], Hendricks & Sorenson SAE 900616 (Eq 3.16)
+    ve_offset_pa: float = 4220.0               # y_m [Pa] (0.0422 bar), same source
+    gas_constant_j_kg_k: float = 287.0         # dry air
+    afr_stoich: float = 14.7                   # stoichiometric AFR of gasoline assumed by the ECU
+    desired_afr: float = 14.7                  # desired AFR (14.664 for the catalyst tests, thesis 6.6)
+    desired_afr_speed_rpm: tuple = ()          # optional schedule vs engine speed (Fig 5.1 "AFR_d(N_e)")
+    desired_afr_table: tuple = ()              # AFR at those speeds; empty = constant desired_afr
+    fuel_min_kg_s: float = 0.0                 # injector limits (4 injectors)
+    fuel_max_kg_s: float = 0.012               # ~4 x 3 g/s: above the 99 kW full-load need (~8 g/s)
+
+    def __post_init__(self):
+        check_range("feedforward.displacement_m3", self.displacement_m3, 0.0, 0.02, lo_open=True)
+        if int(self.n_cylinders) != self.n_cylinders or self.n_cylinders < 1:
+            raise ValueError(f"feedforward.n_cylinders: must be a positive integer, got {self.n_cylinders}")
+        check_range("feedforward.ve_slope", self.ve_slope, 0.0, 2.0, lo_open=True)
+        check_range("feedforward.ve_offset_pa", self.ve_offset_pa, -5e4, 5e4)
+        check_range("feedforward.gas_constant_j_kg_k", self.gas_constant_j_kg_k, 0.0, 1e4, lo_open=True)
+        check_range("feedforward.afr_stoich", self.afr_stoich, 5.0, 30.0)
+        check_range("feedforward.desired_afr", self.desired_afr, 8.0, 30.0)
+        check_range("feedforward.fuel_min_kg_s", self.fuel_min_kg_s, 0.0, 1.0)
+        check_range("feedforward.fuel_max_kg_s", self.fuel_max_kg_s, self.fuel_min_kg_s, 1.0, lo_open=True)
+        speeds = tuple(float(v) for v in self.desired_afr_speed_rpm)
+        table = tuple(float(v) for v in self.desired_afr_table)
+        if len(speeds) != len(table):
+            raise ValueError("feedforward.desired_afr_table: must have as many entries as desired_afr_speed_rpm")
+        if any(b <= a for a, b in zip(speeds, speeds[1:])):
+            raise ValueError("feedforward.desired_afr_speed_rpm: must be strictly increasing")
+        for i, afr in enumerate(table):
+            check_range(f"feedforward.desired_afr_table[{i}]", afr, 8.0, 30.0)
+        object.__setattr__(self, "desired_afr_speed_rpm", speeds)
+        object.__setattr__(self, "desired_afr_table", table)
+
+
+class DesiredAfrSelector:
+    """Desired AFR as a function of the working condition (Fig 5.1 outer loop); constant by default."""
+
+    def __init__(self, params: FeedforwardParams):
+        self.params = params
+
+    def desired_afr(self, s: CleanSensors) -> float:
+        p = self.params
+        if not p.desired_afr_table:
+            return p.desired_afr
+        speed_rpm = s.omega_rad_s * 30.0 / math.pi
+        return float(np.interp(speed_rpm, p.desired_afr_speed_rpm, p.desired_afr_table))
+
+    def desired_lambda(self, s: CleanSensors) -> float:
+        """Desired lambda = AFR_d / AFR_s [-] (what the lambda sensor should read)."""
+        return self.desired_afr(s) / self.params.afr_stoich
+
+
+def port_air_estimate_kg_s(s: CleanSensors, p: FeedforwardParams) -> float:
+    """Speed-density port air flow [kg/s] from MAP, IAT and speed (Eqs 3.14, 3.16); never negative."""
+    air_charge_pa = max(p.ve_slope * s.p_man_pa - p.ve_offset_pa, 0.0)  # eta_vol * p_man
+    return p.displacement_m3 / (4.0 * math.pi * p.gas_constant_j_kg_k * s.t_man_k) * air_charge_pa * s.omega_rad_s
+
+
+def base_fuel_kg_s(air_kg_s: float, desired_lambda: float, p: FeedforwardParams) -> float:
+    """Eq 6.6: fuel that gives the desired lambda for this air flow [kg/s]."""
+    return air_kg_s / (desired_lambda * p.afr_stoich)
+
+
+@dataclass
+class Feedforward:
+    """Feedforward block: desired lambda and base fuel for the current sensors."""
+
+    params: FeedforwardParams = field(default_factory=FeedforwardParams)
+
+    def __post_init__(self):
+        self.selector = DesiredAfrSelector(self.params)
+
+    def evaluate(self, s: CleanSensors) -> tuple[float, float, float]:
+        """Return (desired_lambda [-], port air estimate [kg/s], base fuel [kg/s])."""
+        lam_d = self.selector.desired_lambda(s)
+        air = port_air_estimate_kg_s(s, self.params)
+        return lam_d, air, base_fuel_kg_s(air, lam_d, self.params)
+
+    def limit(self, fuel_kg_s: float) -> float:
+        """Clip to the injector range (NaN -> minimum, never propagated)."""
+        if not math.isfinite(fuel_kg_s):
+            return self.params.fuel_min_kg_s
+        return min(max(fuel_kg_s, self.params.fuel_min_kg_s), self.params.fuel_max_kg_s)

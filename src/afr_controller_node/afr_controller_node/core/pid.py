@@ -1,0 +1,184 @@
+"""Feedforward + PID AFR controller (thesis section 5.3, Figs 5.1, 5.3, 5.7; Eq 5.1).
+
+Control law (per control step k, period dt_s):
+
+    e[k]   = lambda_sensor[k] / lambda_d - 1                  relative lambda error [-]; > 0 lean -> add fuel
+    d[k]   = a d[k-1] + (1 - a) (e[k] - e[k-1]) / dt           first-order filtered derivative, a = tau/(tau+dt)
+    I[k]   = I[k-1] + Ki e[k] dt                               integral (clamped: anti-windup, below)
+    u[k]   = clip(Kp e + I + Kd d, u_min, u_max)                relative fuel correction [-]
+    fuel   = clip(ff[k] (1 + u[k]), fuel_min, fuel_max)       ff = speed-density base fuel (feedforward.py)
+
+The correction is *relative to the feedforward* (a multiplicative trim, as production ECUs do): the static
+loop gain from u to e is then -1 at every operating point, so one set of gains serves idle and full load.
+
+Units of the gains: Kp [-], Ki [1/s], Kd [s] (per unit relative lambda error, in units of relative fuel).
+
+Mapping of the thesis's gains (P = 35.75, I = 156.5, D = 1, section 5.3.3). The thesis's PID acts on the AFR
+error (AFR units; its error range is +-0.35, section 5.5.3) and its output is added to the base fuel in the
+simulation package's fuel unit, which the text does not state. The ratios are unit-free and carry over exactly:
+integral time Ti = P/I = 0.228 s and derivative time Td = D/P = 0.028 s. For the overall gain we take the fuel
+unit to be mg/s (the only reading under which the published gains settle a 1 % error in the 1.8 s target; with
+g/s the loop gain would be ~1000x too large to be stable with the lambda-sensor delay), so
+
+    Kp = P * AFR_s * lambda_d * 1e-6 / ff_ref,   Ki = I * AFR_s * lambda_d * 1e-6 / ff_ref,   Kd = D * ...
+
+with ff_ref the base fuel at the step test's first operating point (50 deg, 130 Nm). ``thesis_gains_relative``
+does this conversion; config/controllers.yaml records the numbers and the tuned gains.
+
+Anti-windup: when the output saturates (u limits or injector limits) the integrator is clamped to the value that
+holds the output exactly at the limit (back-calculation with infinite tracking gain). ``track`` uses the same
+back-calculation with the *applied* command, which is what makes a later take-over bumpless.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .base import CleanSensors, Diagnostics, SensorLike, check_dt, clean_sensors
+from .feedforward import Feedforward, FeedforwardParams
+from .params import check_range
+
+THESIS_P = 35.75
+THESIS_I = 156.5
+THESIS_D = 1.0
+THESIS_FUEL_UNIT_KG_S = 1e-6  # assumed mg/s, see module docstring
+
+
+def thesis_gains_relative(ff_ref_kg_s: float, afr_stoich: float = 14.7, desired_lambda: float = 1.0,
+                          p: float = THESIS_P, i: float = THESIS_I, d: float = THESIS_D,
+                          fuel_unit_kg_s: float = THESIS_FUEL_UNIT_KG_S) -> tuple[float, float, float]:
+    """Convert thesis gains (AFR error in, fuel in ``fuel_unit_kg_s`` out) to (Kp [-], Ki [1/s], Kd [s]).
+
+    thesis: delta_fuel = P * e_afr, with e_afr = AFR_s lambda_d e_rel; ours: delta_fuel = ff_ref * Kp * e_rel.
+    """
+    c = afr_stoich * desired_lambda * fuel_unit_kg_s / ff_ref_kg_s
+    return p * c, i * c, d * c
+
+
+@dataclass(frozen=True)
+class PidParams:
+    kp: float = 0.14                 # [-]
+    ki_per_s: float = 0.62           # [1/s]
+    kd_s: float = 0.004              # [s]
+    derivative_tau_s: float = 0.05   # derivative low-pass time constant [s] (5 control periods)
+    u_min: float = -0.35             # correction limits [-]: the trim may remove 35 % / add 35 % of the base fuel
+    u_max: float = 0.35
+
+    def __post_init__(self):
+        check_range("pid.kp", self.kp, 0.0, 100.0)
+        check_range("pid.ki_per_s", self.ki_per_s, 0.0, 1000.0)
+        check_range("pid.kd_s", self.kd_s, 0.0, 10.0)
+        check_range("pid.derivative_tau_s", self.derivative_tau_s, 0.0, 10.0)
+        check_range("pid.u_min", self.u_min, -1.0, 0.0)
+        check_range("pid.u_max", self.u_max, 0.0, 10.0)
+
+
+class PidCore:
+    """Discrete PID on a dimensionless error with filtered derivative, clamping anti-windup and tracking."""
+
+    def __init__(self, derivative_tau_s: float, u_min: float, u_max: float):
+        self.tau = derivative_tau_s
+        self.u_min = u_min
+        self.u_max = u_max
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self.e_prev: float | None = None
+        self.d_filt = 0.0
+
+    def _derivative(self, e: float, dt: float) -> float:
+        if self.e_prev is None:
+            raw = 0.0  # no derivative kick on the first sample
+        else:
+            raw = (e - self.e_prev) / dt
+        a = self.tau / (self.tau + dt)
+        self.d_filt = a * self.d_filt + (1.0 - a) * raw
+        self.e_prev = e
+        return self.d_filt
+
+    def update(self, e: float, dt: float, kp: float, ki: float, kd: float) -> float:
+        """One step; returns the (limited) correction u."""
+        d = self._derivative(e, dt)
+        p_term, d_term = kp * e, kd * d
+        integral = self.integral + ki * e * dt
+        u = p_term + integral + d_term
+        if u > self.u_max or u < self.u_min:
+            u = min(max(u, self.u_min), self.u_max)
+            integral = u - p_term - d_term  # clamp: integrator holds the output at the limit
+        self.integral = integral
+        return u
+
+    def saturate_to(self, u_applied: float, e: float, kp: float, kd: float) -> None:
+        """Back-calculate the integrator so that P + I + D equals ``u_applied`` (downstream limit or tracking)."""
+        u = min(max(u_applied, self.u_min), self.u_max)
+        self.integral = u - kp * e - kd * self.d_filt
+
+    def track(self, e: float, dt: float, u_applied: float, kp: float, kd: float) -> None:
+        self._derivative(e, dt)
+        self.saturate_to(u_applied, e, kp, kd)
+
+
+@dataclass
+class StepInfo:
+    """What the last step/track computed (for status messages and logging)."""
+
+    desired_lambda: float = 1.0
+    air_estimate_kg_s: float = 0.0
+    feedforward_kg_s: float = 0.0
+    error: float = 0.0
+    correction: float = 0.0
+    fuel_kg_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+class PidController:
+    """Feedforward + PID (the reference controller, ``name = "pid"``)."""
+
+    name = "pid"
+
+    def __init__(self, pid: PidParams | None = None, feedforward: FeedforwardParams | None = None):
+        self.params = pid or PidParams()
+        self.ff = Feedforward(feedforward or FeedforwardParams())
+        self.core = PidCore(self.params.derivative_tau_s, self.params.u_min, self.params.u_max)
+        self.diagnostics = Diagnostics()
+        self.info = StepInfo()
+
+    # the fuzzy-PID overrides this to schedule the gains
+    def gains(self, cs: CleanSensors, e: float, dt: float) -> tuple[float, float, float]:
+        return self.params.kp, self.params.ki_per_s, self.params.kd_s
+
+    def reset(self) -> None:
+        self.core.reset()
+        self.diagnostics = Diagnostics()
+        self.info = StepInfo()
+
+    def _prepare(self, sensors: SensorLike):
+        cs = clean_sensors(sensors, self.diagnostics)
+        lam_d, air, ff = self.ff.evaluate(cs)
+        e = cs.lambda_sensor / lam_d - 1.0
+        return cs, lam_d, air, ff, e
+
+    def step(self, sensors: SensorLike, dt_s: float) -> float:
+        dt = check_dt(dt_s)
+        cs, lam_d, air, ff, e = self._prepare(sensors)
+        kp, ki, kd = self.gains(cs, e, dt)
+        u = self.core.update(e, dt, kp, ki, kd)
+        fuel = self.ff.limit(ff * (1.0 + u))
+        if ff > 1e-9 and fuel != ff * (1.0 + u):
+            # injector limit reached: no integrator wind-up against it either
+            self.core.saturate_to(fuel / ff - 1.0, e, kp, kd)
+        self.info = StepInfo(lam_d, air, ff, e, u, fuel)
+        return fuel
+
+    def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
+        dt = check_dt(dt_s)
+        cs, lam_d, air, ff, e = self._prepare(sensors)
+        kp, ki, kd = self.gains(cs, e, dt)
+        applied = float(applied_fuel_kg_s)
+        if not math.isfinite(applied):
+            self.diagnostics.note("applied_fuel_kg_s")
+            applied = ff
+        u_applied = applied / ff - 1.0 if ff > 1e-9 else 0.0
+        self.core.track(e, dt, u_applied, kp, kd)
+        self.info = StepInfo(lam_d, air, ff, e, u_applied, applied)
