@@ -1,0 +1,124 @@
+"""Trivial stoichiometric feed-forward injector: answers each plant step with fuel = MAF / AFR_target.
+
+Lockstep role (docs/ARCHITECTURE.md): for every ``/engine/sensors`` (afr_hil_msgs/EcuSensors) of step k it
+publishes one ``/plant/injector_cmd`` (afr_hil_msgs/InjectorCommand) with ``step = k``,
+``fuel_mass_flow_g_s = mass_air_flow_g_s / afr_target`` and ``controller_name = "stoich_ff"``. No feedback: it is
+the reference "controller" for the plant's benchmarks and the demo, and what a closed-loop controller must beat.
+
+Parameters:
+- ``afr_target`` (double, default 14.7 [-]): desired air/fuel ratio; must be finite and within 5..30.
+
+Malformed sensor values (NaN, inf, negative MAF) give a zero fuel command for that step plus a rate-limited
+warning, never a NaN on the wire.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import rclpy
+import rclpy.executors
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from afr_hil_msgs.msg import EcuSensors, InjectorCommand
+
+CONTROLLER_NAME = "stoich_ff"
+AFR_STOICH_DEFAULT = 14.7          # gasoline stoichiometric AFR [-]
+AFR_TARGET_RANGE = (5.0, 30.0)     # anything outside is a typo, not a mixture an SI engine runs on
+
+# Lockstep QoS: reliable, keep-last 100 (ARCHITECTURE.md "QoS").
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+
+def _check_afr_target(value) -> str | None:
+    """None if ``value`` is a usable AFR target, else the reason."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"afr_target must be a number, got {value!r}"
+    if not math.isfinite(value) or not AFR_TARGET_RANGE[0] <= value <= AFR_TARGET_RANGE[1]:
+        return f"afr_target must be within {AFR_TARGET_RANGE[0]}..{AFR_TARGET_RANGE[1]}, got {value!r}"
+    return None
+
+
+def stoich_fuel_g_s(maf_g_s: float, afr_target: float) -> float | None:
+    """Fuel mass flow [g/s] that makes ``maf_g_s`` [g/s] of air burn at ``afr_target``; None if MAF is unusable."""
+    if not math.isfinite(maf_g_s) or maf_g_s < 0.0:
+        return None
+    return maf_g_s / afr_target
+
+
+class StoichInjectorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("stoich_injector")
+        self.declare_parameter(
+            "afr_target", AFR_STOICH_DEFAULT,
+            ParameterDescriptor(description="desired air/fuel ratio [-]; fuel = MAF / afr_target"))
+        reason = _check_afr_target(self.get_parameter("afr_target").value)
+        if reason:
+            raise ValueError(reason)
+        self._afr_target = float(self.get_parameter("afr_target").value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._pub = self.create_publisher(InjectorCommand, "/plant/injector_cmd", LOCKSTEP_QOS)
+        self._sub = self.create_subscription(EcuSensors, "/engine/sensors", self._on_sensors, LOCKSTEP_QOS)
+        self.answered = 0
+        self.bad_inputs = 0
+        self.get_logger().info(f"stoich_ff ready: fuel = MAF / {self._afr_target:g}")
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "afr_target":
+                reason = _check_afr_target(p.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+        for p in params:
+            if p.name == "afr_target":
+                self._afr_target = float(p.value)
+        return SetParametersResult(successful=True)
+
+    def _on_sensors(self, msg: EcuSensors) -> None:
+        fuel = stoich_fuel_g_s(msg.mass_air_flow_g_s, self._afr_target)
+        if fuel is None:
+            self.bad_inputs += 1
+            self.get_logger().warn(
+                f"step {msg.step}: unusable MAF {msg.mass_air_flow_g_s!r} g/s, commanding 0 fuel "
+                f"({self.bad_inputs} bad inputs so far)", throttle_duration_sec=1.0)
+            fuel = 0.0
+        cmd = InjectorCommand()
+        cmd.header.stamp = msg.header.stamp          # answers that step: same (simulated) time stamp
+        cmd.header.frame_id = msg.header.frame_id
+        cmd.step = msg.step
+        cmd.fuel_mass_flow_g_s = fuel
+        cmd.controller_name = CONTROLLER_NAME
+        self._pub.publish(cmd)
+        self.answered += 1
+        if self.answered == 1 or self.answered % 1000 == 0:
+            self.get_logger().info(f"answered {self.answered} steps (step {msg.step}: "
+                                   f"MAF {msg.mass_air_flow_g_s:.3f} g/s -> fuel {fuel:.4f} g/s)")
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = StoichInjectorNode()
+    except ValueError as exc:
+        print(f"stoich_injector_node: invalid parameter: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except Exception as exc:  # RCLError "context is not valid" when SIGTERM lands inside spin_once
+        if type(exc).__name__ != "RCLError":
+            raise
+    finally:
+        node.get_logger().info(f"stopping after {node.answered} answered steps, {node.bad_inputs} bad inputs")
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
