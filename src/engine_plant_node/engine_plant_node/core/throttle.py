@@ -1,0 +1,88 @@
+"""Throttle body: plate area (Eqs 3.2-3.3), compressible orifice flow (Eq 3.1) and idle-air bypass (Eq 3.9)."""
+import math
+
+from numba import njit
+
+from .layout import (P_BORE, P_BYP_FLOW, P_BYP_P, P_BYP_T, P_CD, P_KAPPA, P_P_AMB, P_PR_LIN, P_R_AIR, P_SHAFT,
+                     P_T_AMB, P_THETA0, P_T_MAN)
+
+
+@njit(cache=True)
+def throttle_area_m2(theta_deg, bore_m, shaft_m, theta0_deg):
+    """Open area of a butterfly throttle [m^2], Eqs 3.2-3.3.
+
+    theta_deg is the opening from the closed position; cos(theta0) of the closed plate is replaced by
+    cos(0.91 theta0 - 2.59 deg), the empirical leakage correction (Carpenter & Ramos), which leaves a small
+    leak area at theta = 0.
+    """
+    a = shaft_m / bore_m
+    c0 = math.cos(math.radians(0.91 * theta0_deg - 2.59))
+    sa = math.sqrt(1.0 - a * a)
+    a_max = 0.5 * bore_m * bore_m * math.asin(sa) - 0.5 * shaft_m * bore_m * sa   # Eq 3.3
+    c = math.cos(math.radians(theta0_deg + theta_deg))
+    if c <= a * c0:          # plate edge-on: area cannot grow further (Eq 3.3 branch)
+        return a_max
+    b = a * c0 / c
+    sb = math.sqrt(max(1.0 - b * b, 0.0))
+    area = (-0.5 * shaft_m * bore_m * sa + 0.5 * shaft_m * bore_m * sb
+            + 0.5 * bore_m * bore_m * math.asin(sa)
+            - bore_m * bore_m * c / (2.0 * c0) * math.asin(sb))
+    return min(max(area, 0.0), a_max)
+
+
+@njit(cache=True)
+def flow_function(pr, kappa):
+    """Isentropic flow function Psi(p/p0) of Eq 3.1 [-] (choked branch constant)."""
+    pr_crit = (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0))
+    if pr <= pr_crit:
+        return math.sqrt(kappa) * (2.0 / (kappa + 1.0)) ** ((kappa + 1.0) / (2.0 * (kappa - 1.0)))
+    return pr ** (1.0 / kappa) * math.sqrt(2.0 * kappa / (kappa - 1.0) * (1.0 - pr ** ((kappa - 1.0) / kappa)))
+
+
+@njit(cache=True)
+def flow_function_reg(pr, kappa, pr_lin):
+    """Psi with the last stretch (pr_lin..1) replaced by a straight line to zero.
+
+    dPsi/dpr is infinite at pr = 1; the line keeps the explicit 1 ms manifold integration stable at wide-open
+    throttle (it lowers the WOT manifold pressure by about 0.5 %).
+    """
+    if pr >= 1.0:
+        return 0.0
+    if pr > pr_lin:
+        return flow_function(pr_lin, kappa) * (1.0 - pr) / (1.0 - pr_lin)
+    return flow_function(pr, kappa)
+
+
+@njit(cache=True)
+def orifice_flow_kg_s(area_m2, cd, p_up_pa, t_up_k, p_down_pa, r_air, kappa, pr_lin):
+    """Signed mass flow through an orifice, Eq 3.1 [kg/s]; negative when the manifold is above ambient."""
+    if p_down_pa <= p_up_pa:
+        return cd * area_m2 * p_up_pa / math.sqrt(r_air * t_up_k) * flow_function_reg(p_down_pa / p_up_pa,
+                                                                                         kappa, pr_lin)
+    return -cd * area_m2 * p_down_pa / math.sqrt(r_air * t_up_k) * flow_function_reg(p_up_pa / p_down_pa,
+                                                                                       kappa, pr_lin)
+
+
+@njit(cache=True)
+def bypass_flow_kg_s(flow_cal_kg_s, p_man_pa, P):
+    """Idle-air bypass, Eq 3.9 [kg/s]: calibration flow scaled to the actual upstream state and pressure ratio.
+
+    The thesis normalises by 0.667; we divide by the exact choked Psi (0.6847 for kappa = 1.4) so both branches
+    join, and scale with sqrt(T_cal/T0) as compressible flow does.
+    """
+    kappa = P[P_KAPPA]
+    p0 = P[P_P_AMB]
+    psi_ch = flow_function(0.0, kappa)
+    scale = flow_cal_kg_s * math.sqrt(P[P_BYP_T] / P[P_T_AMB]) * p0 / P[P_BYP_P]
+    if p_man_pa <= p0:
+        return scale * flow_function_reg(p_man_pa / p0, kappa, P[P_PR_LIN]) / psi_ch
+    return -scale * flow_function_reg(p0 / p_man_pa, kappa, P[P_PR_LIN]) / psi_ch
+
+
+@njit(cache=True)
+def throttle_flow_kg_s(theta_deg, p_man_pa, iac_opening, gov_flow_kg_s, P):
+    """Total air into the manifold: plate (Eq 3.1 through Eq 3.2 area) + bypass (Eq 3.9) [kg/s]."""
+    area = throttle_area_m2(theta_deg, P[P_BORE], P[P_SHAFT], P[P_THETA0])
+    t_up = P[P_T_AMB] if p_man_pa <= P[P_P_AMB] else P[P_T_MAN]
+    plate = orifice_flow_kg_s(area, P[P_CD], P[P_P_AMB], t_up, p_man_pa, P[P_R_AIR], P[P_KAPPA], P[P_PR_LIN])
+    return plate + bypass_flow_kg_s(P[P_BYP_FLOW] + iac_opening * gov_flow_kg_s, p_man_pa, P)
