@@ -40,8 +40,8 @@ driver:
   kp_1_s: {value: 1.2, unit: 1/s, source: "speed-loop proportional gain (acceleration per speed error), tuned"}
   ki_1_s2: {value: 0.3, unit: 1/s^2, source: "speed-loop integral gain, tuned"}
   preview_s: {value: 0.3, unit: s, source: "driver looks ahead on the trace (reaction and manifold lag)"}
-  idle_throttle_deg: {value: 0.0, unit: deg,
-    source: "throttle while idling; 0 = closed, the plant's idle governor holds 850 rpm"}
+  idle_throttle_deg: {value: 8.58, unit: deg,
+    source: "thesis section 6.5.1: 850 rpm idle <-> 8.58 deg throttle (also the plant's self-sustaining idle)"}
   launch_speed_rad_s: {value: 130.0, unit: rad/s, source: "~1240 rpm engine speed held while the clutch slips at launch, chosen"}
   clutch_max_torque_nm: {value: 150.0, unit: N m, source: "clutch torque capacity used while slipping, chosen"}
   engage_torque_nm: {value: 40.0, unit: N m, source: "clutch torque while re-engaging after a gear change, chosen"}

@@ -96,6 +96,7 @@ class RunStats:
     overspeed_events: list = field(default_factory=list)   # times [s] the engine crossed the limit
     n_shifts: int = 0
     n_launches: int = 0
+    violation_intervals: list = field(default_factory=list)   # [start_s, end_s] outside the band
 
 
 def _get(obj: Any, name: str) -> Optional[float]:
@@ -289,6 +290,11 @@ class DriveCycleProfile:
         if not (lo - 1e-9 <= v <= hi + 1e-9):
             self.stats.band_violations += 1
             self.stats.band_violation_time_s += self.dt
+            iv = self.stats.violation_intervals
+            if iv and time_s - iv[-1][1] <= 1.5 * self.dt:
+                iv[-1][1] = time_s
+            else:
+                iv.append([time_s, time_s])
         over = omega > self.vp.max_engine_speed_rad_s
         if over and not self._overspeed:
             self.stats.overspeed_events.append(time_s)
@@ -301,7 +307,9 @@ class DriveCycleProfile:
         self._decide_clutch(time_s, omega, demand, a_ff, e, v_ref)
 
         if self.state == LOCKED:
-            pedals = self.driver.locked(a_cmd, v, self.gear, omega)
+            closed = self._last_cmd is not None and self._last_cmd.clutch_closed and \
+                self._last_cmd.throttle_deg <= self.map.throttles_deg[0] + 1e-9 and torque_brake is not None
+            pedals = self.driver.locked(a_cmd, v, self.gear, omega, torque_brake if closed else None)
             self._reflected = veh.reflect(self.gear, v, pedals.brake_force_n, driving=self._driving(a_cmd, v, pedals))
             cmd = InputCommand(throttle_deg=float(pedals.throttle_deg), load_mode="vehicle",
                                load_torque_nm=float(self._reflected.load_torque_nm),
@@ -360,6 +368,7 @@ class DriveCycleProfile:
             "overrun_time_s": s.overrun_time_s,
             "overspeed_events_s": list(s.overspeed_events),
             "shifts": s.n_shifts,
+            "violation_intervals_s": [tuple(round(x, 2) for x in iv) for iv in s.violation_intervals],
             "energy_audit_valid": a.valid,
             "engine_work_j": a.engine_work_j,
             "energy_residual_rel": a.relative_residual if a.valid else float("nan"),

@@ -18,6 +18,7 @@ The integral is frozen while the actuator that would act on the error is saturat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 from .cycles import DriveCycle
 from .params import DriverParams, VehicleParams
@@ -25,7 +26,7 @@ from .torque_map import EngineTorqueMap
 from .vehicle import VehicleModel
 
 #: engine speed loop gain for slip phases [1/s] (throttle acts through the manifold, ~0.1-0.2 s lag)
-ENGINE_SPEED_GAIN_1_S = 8.0
+ENGINE_SPEED_GAIN_1_S = 25.0
 #: re-engagement clutch torque per unit slip [N m / (rad/s)] (slip time constant ~ I_e / c ~ 0.2 s)
 ENGAGE_GAIN_NM_S = 0.8
 
@@ -77,8 +78,12 @@ class Driver:
         self.integral_m = min(max(self.integral_m, -lim), lim)
 
     # --- pedal laws ---------------------------------------------------------------------------
-    def locked(self, a_cmd: float, v_mps: float, gear: int, omega_rad_s: float) -> Pedals:
-        """Throttle and brake with the clutch locked in ``gear``."""
+    def locked(self, a_cmd: float, v_mps: float, gear: int, omega_rad_s: float,
+               closed_torque_nm: Optional[float] = None) -> Pedals:
+        """Throttle and brake with the clutch locked in ``gear``. ``closed_torque_nm``: the engine braking
+        torque felt at closed throttle on the previous step (measured), used instead of the map's
+        closed-throttle torque so that the brake does not lean on the integral (which would over-brake
+        once the clutch opens)."""
         vp, veh = self.vp, self.vehicle
         n, eta, r = vp.total_ratio(gear), vp.total_efficiency(gear), vp.tire_radius_m
         # engine inertia accelerates with the vehicle: include it in the demanded force
@@ -86,6 +91,8 @@ class Driver:
         f_req = m_eq * a_cmd + veh.road_load_n(v_mps)
         t_req = f_req * r / (eta * n) if f_req >= 0.0 else f_req * r * eta / n
         t_min, t_max = self.map.torque_range(omega_rad_s)
+        if closed_torque_nm is not None:
+            t_min = closed_torque_nm
         if t_req >= t_min:
             thr = min(self.map.throttle_for(t_req, omega_rad_s), self.throttle_max_deg)
             return Pedals(thr, 0.0, saturated_high=t_req >= t_max)
@@ -114,6 +121,9 @@ class Driver:
         n, eta, r = vp.total_ratio(gear), vp.total_efficiency(gear), vp.tire_radius_m
         f_req = veh.equivalent_mass_kg * a_cmd + veh.road_load_n(v_mps)
         t_cl = min(max(f_req * r / (eta * n), 0.0), self.dp.clutch_max_torque_nm)
+        # a driver eases the clutch when the engine bogs down: full torque only near the launch speed
+        w_lo = 0.8 * vp.idle_speed_rad_s
+        t_cl *= min(max((omega_rad_s - w_lo) / max(self.dp.launch_speed_rad_s - w_lo, 1.0), 0.0), 1.0)
         omega_in = veh.engine_speed_for(v_mps, gear)
         omega_t = max(self.dp.launch_speed_rad_s, omega_in + 2.0 * self.dp.lock_slip_rad_s)
         thr = self._engine_speed_throttle(t_cl, omega_t, omega_rad_s)

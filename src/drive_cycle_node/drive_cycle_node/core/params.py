@@ -121,7 +121,7 @@ class DriverParams:
     kp_1_s: float = 1.2
     ki_1_s2: float = 0.3
     preview_s: float = 0.3
-    idle_throttle_deg: float = 0.0
+    idle_throttle_deg: float = 8.58
     launch_speed_rad_s: float = 130.0
     clutch_max_torque_nm: float = 150.0
     engage_torque_nm: float = 40.0
