@@ -80,8 +80,9 @@ class NodeSpec:
     """One node of a scenario: `pkg exe` started as its own process, named `name`."""
 
     name: str
-    pkg: str
-    exe: str
+    pkg: str | None
+    exe: str | None
+    cmd: tuple[str, ...] = ()
     parameters: dict[str, Any] = field(default_factory=dict)
     params_file: str | None = None
     args: tuple[str, ...] = ()
@@ -127,15 +128,23 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     raw_nodes = data.get("nodes")
     _require(isinstance(raw_nodes, list) and raw_nodes, f"{path}: 'nodes' must be a non-empty list")
     nodes = []
-    node_keys = {"name", "pkg", "exe", "parameters", "params_file", "args", "ros_args", "env", "start_delay_s"}
+    node_keys = {"name", "pkg", "exe", "cmd", "parameters", "params_file", "args", "ros_args", "env",
+                 "start_delay_s"}
     for i, raw in enumerate(raw_nodes):
         where = f"{path}: nodes[{i}]"
         _require(isinstance(raw, dict), f"{where} must be a mapping")
         unknown = set(raw) - node_keys
         _require(not unknown, f"{where}: unknown field(s) {sorted(unknown)}")
-        for key in ("pkg", "exe"):
-            _require(isinstance(raw.get(key), str) and raw[key], f"{where}.{key} must be a non-empty string")
-        name = raw.get("name", raw["exe"])
+        cmd = raw.get("cmd")
+        if cmd is not None:
+            _require(isinstance(cmd, list) and cmd and all(isinstance(c, (str, int, float)) for c in cmd),
+                     f"{where}.cmd must be a non-empty list of strings")
+            _require("pkg" not in raw and "exe" not in raw, f"{where}: give either cmd or pkg+exe, not both")
+        else:
+            for key in ("pkg", "exe"):
+                _require(isinstance(raw.get(key), str) and raw[key],
+                         f"{where}.{key} must be a non-empty string (or give cmd: [...])")
+        name = raw.get("name", raw.get("exe"))
         _require(isinstance(name, str) and name.replace("_", "").isalnum() and not name[0].isdigit(),
                  f"{where}.name must be a ROS node name (letters, digits, _), got {name!r}")
         params = raw.get("parameters") or {}
@@ -144,7 +153,8 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
             _require(isinstance(raw.get(key, []), list), f"{where}.{key} must be a list")
         delay = raw.get("start_delay_s", 0.0)
         _require(isinstance(delay, (int, float)) and delay >= 0, f"{where}.start_delay_s must be >= 0")
-        nodes.append(NodeSpec(name=name, pkg=raw["pkg"], exe=raw["exe"], parameters=dict(params),
+        nodes.append(NodeSpec(name=name, pkg=raw.get("pkg"), exe=raw.get("exe"),
+                              cmd=tuple(str(c) for c in cmd or ()), parameters=dict(params),
                               params_file=raw.get("params_file"),
                               args=tuple(str(a) for a in raw.get("args", [])),
                               ros_args=tuple(str(a) for a in raw.get("ros_args", [])),
@@ -172,7 +182,15 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
 
 
 def _node_command(spec: NodeSpec, scenario: Scenario, run_dir: Path) -> list[str]:
-    cmd = procs.resolve_executable(spec.pkg, spec.exe) + list(spec.args)
+    if spec.cmd:
+        # `python` means this interpreter; relative script paths are relative to the scenario file.
+        cmd = [sys.executable if spec.cmd[0] in {"python", "python3"} else spec.cmd[0]]
+        for a in spec.cmd[1:]:
+            rel = Path(scenario.base_dir) / a
+            cmd.append(str(rel) if not os.path.isabs(a) and a.endswith(".py") and rel.is_file() else a)
+        cmd += list(spec.args)
+    else:
+        cmd = procs.resolve_executable(spec.pkg, spec.exe) + list(spec.args)
     ros_args = ["-r", f"__node:={spec.name}"]
     if spec.params_file:
         pf = Path(spec.params_file)
@@ -250,7 +268,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             env = dict(base_env, **spec.env)
             p = procs.start_node(spec.name, commands[spec.name], run_dir, env=env, forward=out.line)
             running.append(p)
-            out.up(f"started {spec.name} (pid {p.pid}): {spec.pkg} {spec.exe}")
+            what = f"{spec.pkg} {spec.exe}" if not spec.cmd else " ".join(spec.cmd)
+            out.up(f"started {spec.name} (pid {p.pid}): {what}")
         exited: set[str] = set()
         while stop["why"] is None:
             for p in running:

@@ -1,0 +1,154 @@
+"""Shared pytest setup: markers, a unique ROS domain per DDS test, the ROS environment, a node-process launcher.
+
+Fixtures
+- ``ros_domain_id``: a ROS_DOMAIN_ID in 1..101 held exclusively (lock file) for the test, so tests (and parallel
+  sessions on the same machine) never see each other's nodes.
+- ``ros_env``: a complete environment dict for child processes: ``ROS_DOMAIN_ID`` (from ``ros_domain_id``),
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``,
+  ``FASTRTPS_DEFAULT_PROFILES_FILE`` (config/fastdds_localhost.xml: more initial announcements, faster matching),
+  ``PYTHONUNBUFFERED=1``.
+- ``launch``: ``launch(cmd, name=..., env=None) -> afr_bench.procs.NodeProcess``; output goes to
+  ``<tmp_path>/logs/<name>.log``; on teardown every process group is SIGINTed, then SIGKILLed. Logs of a failed
+  test are printed.
+- ``node_cmd``: ``node_cmd(pkg, exe, *args)`` -> argv that runs a package executable (like ``ros2 run``).
+
+Markers: ``slow`` (end-to-end runs, colcon build), ``dds`` (real processes over real DDS).
+Once per session ``<venv>/bin/fastdds shm clean`` removes shared-memory files that killed nodes left behind
+(leftovers slow down discovery).
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+# Every process of the test run, this one included, stays on this host.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+if os.environ.get("AFR_HIL_MULTI_HOST", "") not in {"1", "true", "yes", "on"}:
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+DOMAIN_MIN, DOMAIN_MAX = 1, 101           # Fast DDS port mapping is safe for all participants in 0..101
+_LOCK_DIR = Path(os.environ.get("AFR_HIL_DOMAIN_LOCK_DIR", "/tmp/afr_hil_ros_domains"))
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: slow end-to-end test (real runs, colcon build)")
+    config.addinivalue_line("markers", "dds: starts real processes that talk over DDS (unique ROS_DOMAIN_ID)")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    setattr(item, f"rep_{rep.when}", rep)
+
+
+def _fastdds_shm_clean() -> None:
+    tool = Path(sys.prefix) / "bin" / "fastdds"
+    if not tool.exists():
+        return
+    try:
+        subprocess.run([str(tool), "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       timeout=30, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _clean_dds_shared_memory():
+    _fastdds_shm_clean()
+    yield
+
+
+class DomainAllocator:
+    """Exclusive ROS domain ids via ``flock`` on ``<lock dir>/<id>.lock`` (released when the holder dies)."""
+
+    def __init__(self, lock_dir: Path = _LOCK_DIR):
+        self.lock_dir = lock_dir
+
+    def acquire(self) -> tuple[int, int]:
+        self.lock_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            os.chmod(self.lock_dir, 0o1777)
+        except PermissionError:
+            pass
+        span = DOMAIN_MAX - DOMAIN_MIN + 1
+        start = (os.getpid() * 7 + DomainAllocator._counter) % span  # spread parallel runs apart
+        DomainAllocator._counter += 1
+        for i in range(span):
+            domain = DOMAIN_MIN + (start + i) % span
+            fd = os.open(self.lock_dir / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            return domain, fd
+        raise RuntimeError(f"no free ROS domain in {DOMAIN_MIN}..{DOMAIN_MAX} (locks in {self.lock_dir})")
+
+    @staticmethod
+    def release(fd: int) -> None:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+    _counter = 0
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    domain, fd = DomainAllocator().acquire()
+    try:
+        yield domain
+    finally:
+        DomainAllocator.release(fd)
+
+
+@pytest.fixture
+def ros_env(ros_domain_id) -> dict[str, str]:
+    from afr_bench import procs
+
+    env = procs.ros_env(domain_id=ros_domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # tests never leave the host, multi-host or not
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return env
+
+
+@pytest.fixture
+def node_cmd():
+    from afr_bench import procs
+
+    def make(pkg: str, exe: str, *args: str) -> list[str]:
+        return procs.resolve_executable(pkg, exe) + list(args)
+
+    return make
+
+
+@pytest.fixture
+def launch(request, tmp_path, ros_env):
+    from afr_bench import procs
+
+    started: list[procs.NodeProcess] = []
+    log_dir = tmp_path / "logs"
+
+    def start(cmd, name: str | None = None, env: dict[str, str] | None = None, cwd: str | None = None):
+        name = name or f"proc{len(started)}"
+        p = procs.start_node(name, [str(c) for c in cmd], log_dir, env=env if env is not None else ros_env,
+                             cwd=cwd)
+        started.append(p)
+        return p
+
+    yield start
+    procs.stop_all(started, timeout_s=5.0)
+    rep = getattr(request.node, "rep_call", None)
+    if rep is not None and rep.failed:
+        for p in started:
+            text = p.log_text()
+            tail = "\n".join(text.splitlines()[-60:])
+            print(f"\n----- log of {p.name} ({procs.describe_exit(p.poll())}) {p.log_path} -----\n{tail}")
