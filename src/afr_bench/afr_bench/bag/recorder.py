@@ -1,0 +1,217 @@
+"""``afr-bench record``: rclpy recorder writing the bench topics to a rosbag2 MCAP bag under ``bags/<name>/``.
+
+Subscriptions are raw (``raw=True``): the serialized CDR bytes from the middleware are written unchanged, so a
+replay publishes exactly what was recorded. Log time = receive time (system clock, like ``ros2 bag record``;
+``--use-sim-time``: the /clock time), publish time = the publisher's source timestamp.
+
+Loss check: every bench message carries its lockstep ``step``; at the end the recorder reports, per topic,
+missing steps inside the range it saw, duplicates, and ranges shorter than the union over topics, and writes
+the report into ``<bag>/recording.json``. Exit code 0 also when gaps are found (the report says so), 2 for
+usage errors.
+
+Crash safety: see writer.py (write-through records, chunk closed every ``--flush-interval-s``); after a
+SIGKILL run ``afr-bench reindex <bag>``.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import signal
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from . import gaps
+from . import metadata as md
+from . import typestore as ts
+from .writer import COMPRESSIONS, BagWriter, WriterOptions
+
+
+def default_bag_root() -> Path:
+    """``<repo>/bags`` in a source checkout, else ``./bags``."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "bags").is_dir() and (parent / "msgs").is_dir():
+            return parent / "bags"
+    return Path.cwd() / "bags"
+
+
+def parse_topics(selected: list[str] | None, exclude: list[str] | None) -> dict[str, str]:
+    """Topic selection: names from BENCH_TOPICS, or ``name:pkg/msg/Type`` for anything else."""
+    out: dict[str, str] = {}
+    if not selected:
+        out = dict(ts.BENCH_TOPICS)
+    else:
+        for item in selected:
+            if ":" in item:
+                name, typ = item.split(":", 1)
+            elif item in ts.BENCH_TOPICS:
+                name, typ = item, ts.BENCH_TOPICS[item]
+            else:
+                raise ValueError(f"--topics: {item!r} is not a bench topic; give it as NAME:pkg/msg/Type")
+            if not ts.known_type(typ):
+                raise ValueError(f"--topics: type {typ!r} of {name} is unknown to the bench typestore")
+            out[name] = typ
+    for name in exclude or []:
+        out.pop(name, None)
+    if not out:
+        raise ValueError("--topics: nothing to record")
+    return out
+
+
+def _qos_dict_from_endpoint(info) -> dict:
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    q = info.qos_profile
+    return md.qos_profile(transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                          depth=q.depth or 100, reliable=q.reliability == ReliabilityPolicy.RELIABLE)
+
+
+class Recorder:
+    """The rclpy node part. ``spin()`` until stopped; ``finish()`` closes the bag and returns the gap report."""
+
+    def __init__(self, writer: BagWriter, topics: dict[str, str], use_sim_time: bool = False,
+                 node_name: str = "afr_bench_recorder") -> None:
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        self.rclpy = rclpy
+        self.writer = writer
+        self.topics = topics
+        self.tracker = gaps.StepTracker()
+        self.node = Node(node_name, parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
+        self.use_sim_time = use_sim_time
+        self._qos_noted: set[str] = set()
+        self.received = 0
+        for name, typ in topics.items():
+            cls = ts.rclpy_class(typ)
+            # Bench contract: reliable keep-last 100; /clock best effort (matches any publisher);
+            # latched topics transient-local so the last status is recorded even if published before us.
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=100,
+                reliability=ReliabilityPolicy.BEST_EFFORT if name == "/clock" else ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if name in ts.TRANSIENT_LOCAL_TOPICS
+                else DurabilityPolicy.VOLATILE)
+            writer.add_topic(name, typ)
+            self.node.create_subscription(cls, name, functools.partial(self._on_msg, name, typ), qos, raw=True)
+        # Closes the open chunk when traffic stops, so a crash after a quiet period loses nothing.
+        self.node.create_timer(0.25, writer.tick)
+
+    def _on_msg(self, topic: str, typ: str, data: bytes, info) -> None:
+        if self.use_sim_time:
+            log_ns = self.node.get_clock().now().nanoseconds
+        else:
+            log_ns = int(info.get("received_timestamp") or 0) or time.time_ns()
+        pub_ns = int(info.get("source_timestamp") or 0) or log_ns
+        self.writer.write(topic, data, log_ns, pub_ns)
+        self.received += 1
+        try:
+            self.tracker.add(topic, ts.step_of(typ, data))
+        except Exception:  # a malformed payload must not stop the recording; it is still in the bag
+            self.tracker.add(topic, None)
+        if topic not in self._qos_noted:
+            self._qos_noted.add(topic)
+            try:
+                infos = self.node.get_publishers_info_by_topic(topic)
+                if infos:
+                    self.writer.topics[topic].qos = [_qos_dict_from_endpoint(i) for i in infos]
+            except Exception:
+                pass
+
+    def spin(self, duration_s: float = 0.0) -> None:
+        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor(context=self.node.context)
+        ex.add_node(self.node)
+        t_end = time.monotonic() + duration_s if duration_s > 0 else None
+        try:
+            while self.rclpy.ok(context=self.node.context):
+                ex.spin_once(timeout_sec=0.1)
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+        except (ExternalShutdownException, KeyboardInterrupt):
+            pass
+        except Exception as exc:  # RCLError "context is not valid" on SIGTERM/SIGINT shutdown
+            if "context" not in str(exc).lower():
+                raise
+        finally:
+            ex.remove_node(self.node)
+
+    def finish(self) -> dict:
+        rep = self.tracker.report()
+        rep["bag"] = str(self.writer.dir)
+        rep["received_messages"] = self.received
+        self.writer.close()
+        gaps.write_sidecar(self.writer.dir, rep)
+        try:
+            self.node.destroy_node()
+        except Exception:
+            pass
+        return rep
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="afr-bench record", description="Record bench topics to a rosbag2 MCAP bag.")
+    ap.add_argument("name", nargs="?", help="bag name (directory under --root) or a path containing '/'; "
+                                            "default run_<date>_<time>")
+    ap.add_argument("--root", type=Path, default=None, help="directory for bags (default <repo>/bags)")
+    ap.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to record (default: all bench topics); "
+                                                                 "NAME:pkg/msg/Type for non-bench topics")
+    ap.add_argument("--exclude", nargs="+", metavar="TOPIC", default=[], help="topics not to record")
+    ap.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd", help="chunk compression")
+    ap.add_argument("--chunk-size", type=int, default=1024 * 1024, help="chunk size [bytes] (default 1 MiB)")
+    ap.add_argument("--flush-interval-s", type=float, default=1.0,
+                    help="close the open chunk at least this often [s]: data lost on a crash (default 1)")
+    ap.add_argument("--max-bag-duration-s", type=float, default=0.0, help="split files after this span [s]")
+    ap.add_argument("--max-bag-size", type=int, default=0, help="split files at this size [bytes]")
+    ap.add_argument("--duration-s", type=float, default=0.0, help="stop after this wall time [s] (0: until signal)")
+    ap.add_argument("--use-sim-time", action="store_true", help="log times from /clock instead of the system clock")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    a = build_parser().parse_args(argv)
+    try:
+        topics = parse_topics(a.topics, a.exclude)
+        opts = WriterOptions(compression=a.compression, chunk_size_bytes=a.chunk_size,
+                             flush_interval_s=a.flush_interval_s, max_duration_s=a.max_bag_duration_s,
+                             max_bytes=a.max_bag_size)
+        name = a.name or datetime.now().strftime("run_%Y%m%d_%H%M%S")
+        bag_dir = Path(name) if (os.sep in name or name.startswith(".")) else (a.root or default_bag_root()) / name
+        writer = BagWriter(bag_dir, opts, custom_data={"recorder": "afr_bench.bag.recorder"})
+    except ValueError as exc:
+        print(f"record: {exc}", file=sys.stderr)
+        return 2
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.ALL)
+    rec = None
+    try:
+        rec = Recorder(writer, topics, use_sim_time=a.use_sim_time)
+        print(f"[record] recording {len(topics)} topic(s) to {bag_dir}", flush=True)
+        rec.spin(a.duration_s)
+    finally:
+        # Ignore further signals while the bag is being closed: a second Ctrl-C must not truncate it.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        rep = rec.finish() if rec is not None else None
+        if rep is None:
+            writer.close()
+        try:
+            rclpy.try_shutdown()
+        except Exception:
+            pass
+    print(f"[record] {rep['received_messages']} messages written to {bag_dir}", flush=True)
+    for line in gaps.summary_lines(rep):
+        print(f"[record] {line}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
