@@ -76,9 +76,10 @@ sensor:
 
 special:
   idle_floor_rpm: {value: 800.0, unit: rpm, source: "idle governor floor just below the 850 rpm natural idle (6.5.1; thesis 4.5.1 saturation)"}
-  idle_gov_kp_per_rpm: {value: 0.004, unit: 1/rpm, source: "calibrated: governor settles in ~1 s without overshoot"}
-  idle_gov_ki_per_rpm_s: {value: 0.01, unit: 1/(rpm s), source: "calibrated: removes the idle droop under load"}
-  idle_gov_max_flow_kg_s: {value: 0.004, unit: kg/s, source: "IAC valve capacity: holds idle against ~40 N m"}
+  idle_throttle_deg: {value: 8.58, unit: deg, source: "thesis 6.5.1 idle throttle; IAC feedforward keeps this plate area when the throttle closes (dashpot)"}
+  idle_gov_kp_per_rpm: {value: 0.0005, unit: 1/rpm, source: "tuned: 10 N m at idle held with < 40 rpm ripple (faster gains limit-cycle through the 590 deg delay)"}
+  idle_gov_ki_per_rpm_s: {value: 0.0003, unit: 1/(rpm s), source: "tuned with kp: removes the idle droop under load"}
+  idle_gov_max_flow_kg_s: {value: 0.004, unit: kg/s, source: "IAC valve capacity: ~1.2x the 850 rpm idle air, so the closed-throttle dashpot can replace the 8.58 deg plate"}
   fuel_cut_throttle_deg: {value: 1.0, unit: deg, source: "Fig 4.22 case 5: overrun = throttle closed"}
   fuel_cut_on_rpm: {value: 1500.0, unit: rpm, source: "typical overrun cut-off threshold"}
   fuel_cut_off_rpm: {value: 1100.0, unit: rpm, source: "typical re-instatement speed"}

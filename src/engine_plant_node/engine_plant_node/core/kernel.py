@@ -8,7 +8,7 @@ import math
 
 from numba import njit
 
-from .crankshaft import MODE_SPEED, MODE_VEHICLE, crank_step
+from .crankshaft import crank_step
 from .delays import delay_steps, read_delayed
 from .fuel_film import film_step
 from .lambda_sensor import cylinder_lambda, sensor_lag, sensor_reading
@@ -16,16 +16,16 @@ from .layout import (B_IAF, B_ISA, B_LAMBDA, B_TFP, B_TIDEAL, FLAG_CHOKED, FLAG_
                      FLAG_INPUT_CLAMPED, FLAG_REV_LIMIT, FLAG_SENSOR_SATURATED, FLAG_STALL, O_AFRCYL, O_FILM,
                      O_FLAGS, O_FUEL_CMD, O_LAMCYL, O_LAMSENS, O_MAC, O_MDOT_CYL, O_MDOT_INJ, O_MDOT_PORT,
                      O_MDOT_TH, O_OMEGA, O_PMAN, O_SPARK, O_TBRAKE, O_TFRIC, O_THROTTLE, O_TIME, O_TIND, O_TLOAD,
-                     P_AFR_S, P_CUT_OFF, P_CUT_ON, P_CUT_THR, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
-                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_I_EFF, P_IDLE_RPM,
+                     P_AFR_S, P_BORE, P_CUT_OFF, P_CUT_ON, P_CUT_THR, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
+                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_I_EFF, P_IDLE_RPM, P_IDLE_THR,
                      P_J_LIM, P_KAPPA, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_RESTART_RPM, P_REV_HYST,
-                     P_REV_LIM, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS, P_THETA_MAX, P_W_MAX, S_FCUT,
+                     P_REV_LIM, P_SHAFT, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS, P_THETA0, P_THETA_MAX, P_W_MAX, S_FCUT,
                      S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG, S_OMEGA, S_PMAN,
                      S_REVCUT, S_STALL, S_STEPS, S_TIME, S_WORK, U_CLUTCH, U_FUEL, U_JEXTRA, U_LOAD, U_MODE,
                      U_SPARK, U_SPARK_MBT, U_SPEED_SP, U_THROTTLE)
 from .manifold import RAD_S_TO_RPM, air_charge_kg, manifold_dpdt_pa_s, port_flow_kg_s
-from .special_ops import fuel_cut_latch, idle_governor, rev_limit_latch, stall_latch
-from .throttle import throttle_flow_kg_s
+from .special_ops import fuel_cut_latch, iac_feedforward, idle_governor, rev_limit_latch, stall_latch
+from .throttle import iac_equivalent_area_m2, throttle_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, mbt_deg, spark_influence
 
 P_MAN_MIN_PA = 1000.0
@@ -53,9 +53,12 @@ def engine_step(X, B, head, U, P, dt_s, O):
     w_sp = _clamp(U[U_SPEED_SP], 0.0, P[P_W_MAX])
     j_extra = _clamp(U[U_JEXTRA], 0.0, P[P_J_LIM])
     spark_in = _clamp(U[U_SPARK], SPARK_MIN_DEG, SPARK_MAX_DEG)
-    mode = int(U[U_MODE])
-    if mode < 0 or mode > 2:
-        mode = 0
+    mode = 0
+    if U[U_MODE] == 1.0:
+        mode = 1
+    elif U[U_MODE] == 2.0:
+        mode = 2
+    elif U[U_MODE] != 0.0:      # unknown mode: torque mode, flagged (never an int cast of garbage)
         flags |= FLAG_INPUT_CLAMPED
     if (theta != U[U_THROTTLE] or fuel_cmd != U[U_FUEL] or load != U[U_LOAD] or w_sp != U[U_SPEED_SP]
             or j_extra != U[U_JEXTRA] or (U[U_SPARK_MBT] == 0.0 and spark_in != U[U_SPARK])):
@@ -71,7 +74,13 @@ def engine_step(X, B, head, U, P, dt_s, O):
     stalled = stall_latch(X[S_STALL], n_rpm, P[P_STALL_RPM], P[P_RESTART_RPM])
     fcut = fuel_cut_latch(X[S_FCUT], theta, n_rpm, P[P_CUT_THR], P[P_CUT_ON], P[P_CUT_OFF])
     revcut = rev_limit_latch(X[S_REVCUT], n_rpm, P[P_REV_LIM], P[P_REV_HYST])
-    gov_int, iac = idle_governor(X[S_GOV], n_rpm, P[P_IDLE_RPM], P[P_GOV_KP], P[P_GOV_KI], stalled > 0.5, dt_s)
+    gov_int, iac_trim = idle_governor(X[S_GOV], n_rpm, P[P_IDLE_RPM], P[P_GOV_KP], P[P_GOV_KI], stalled > 0.5,
+                                      dt_s)
+    iac = iac_trim
+    if stalled < 0.5:
+        iac = min(iac + iac_feedforward(throttle_area_m2(theta, P[P_BORE], P[P_SHAFT], P[P_THETA0]),
+                                        throttle_area_m2(P[P_IDLE_THR], P[P_BORE], P[P_SHAFT], P[P_THETA0]),
+                                        iac_equivalent_area_m2(P)), 1.0)
     mdot_inj = fuel_cmd
     if stalled > 0.5 or fcut > 0.5 or revcut > 0.5:
         mdot_inj = 0.0
@@ -138,7 +147,7 @@ def engine_step(X, B, head, U, P, dt_s, O):
     X[S_TIME] += dt_s
     X[S_STEPS] += 1.0
 
-    if iac > 0.0:
+    if iac_trim > 0.0:
         flags |= FLAG_IDLE_FLOOR
     if fcut > 0.5:
         flags |= FLAG_FUEL_CUT

@@ -183,6 +183,7 @@ class SensorParams:
 @dataclass(frozen=True)
 class SpecialOpsParams:
     idle_floor_rpm: float        # idle governor target: adds bypass air below this speed [rpm]
+    idle_throttle_deg: float     # throttle position whose plate area the IAC feedforward keeps at closed throttle [deg]
     idle_gov_kp_per_rpm: float   # IAC opening per rpm of speed deficit [1/rpm]
     idle_gov_ki_per_rpm_s: float # IAC opening per rpm*s [1/(rpm s)]
     idle_gov_max_flow_kg_s: float  # full IAC valve flow at calibration conditions [kg/s]
@@ -196,6 +197,7 @@ class SpecialOpsParams:
 
     def validate(self) -> None:
         _check("special.idle_floor_rpm", self.idle_floor_rpm, 300.0, 1500.0)
+        _check("special.idle_throttle_deg", self.idle_throttle_deg, 0.0, 30.0)
         _check("special.idle_gov_kp_per_rpm", self.idle_gov_kp_per_rpm, 0.0, 1.0)
         _check("special.idle_gov_ki_per_rpm_s", self.idle_gov_ki_per_rpm_s, 0.0, 10.0)
         _check("special.idle_gov_max_flow_kg_s", self.idle_gov_max_flow_kg_s, 0.0, 0.05)
@@ -319,7 +321,7 @@ _PACK_ORDER = [
     "d_mbt", "d_sa", "d_af", "d_fp", "d_lam", "tau_sens", "d_min_rpm",
     "i_eff", "w_max", "dyno_tau",
     "lam_min", "lam_max",
-    "idle_rpm", "gov_kp", "gov_ki", "gov_flow", "cut_thr", "cut_on", "cut_off", "rev_lim", "rev_hyst",
+    "idle_rpm", "idle_thr", "gov_kp", "gov_ki", "gov_flow", "cut_thr", "cut_on", "cut_off", "rev_lim", "rev_hyst",
     "stall_rpm", "restart_rpm",
     "t_lim", "j_lim",
 ]
@@ -360,7 +362,7 @@ def pack(p: EngineParams) -> np.ndarray:
         d_min_rpm=d.delay_min_speed_rpm,
         i_eff=c.i_eff_kg_m2, w_max=c.speed_max_rpm * rpm, dyno_tau=c.dyno_speed_tau_s,
         lam_min=p.sensor.lambda_min, lam_max=p.sensor.lambda_max,
-        idle_rpm=sp.idle_floor_rpm, gov_kp=sp.idle_gov_kp_per_rpm, gov_ki=sp.idle_gov_ki_per_rpm_s,
+        idle_rpm=sp.idle_floor_rpm, idle_thr=sp.idle_throttle_deg, gov_kp=sp.idle_gov_kp_per_rpm, gov_ki=sp.idle_gov_ki_per_rpm_s,
         gov_flow=sp.idle_gov_max_flow_kg_s, cut_thr=sp.fuel_cut_throttle_deg, cut_on=sp.fuel_cut_on_rpm,
         cut_off=sp.fuel_cut_off_rpm, rev_lim=sp.rev_limit_rpm, rev_hyst=sp.rev_limit_hyst_rpm,
         stall_rpm=sp.stall_rpm, restart_rpm=sp.restart_rpm,

@@ -7,19 +7,28 @@ from numba import njit
 
 @njit(cache=True)
 def idle_governor(gov_int, speed_rpm, idle_rpm, kp, ki, stalled, dt_s):
-    """Idle-air governor: opens the IAC valve (0..1) when speed falls below the idle floor.
+    """Idle-speed floor: PI on the speed deficit below the floor, returning (new integrator, trim opening 0..1).
 
-    PI with clamping anti-windup; inactive while stalled. Returns (new integrator, opening).
+    Clamping anti-windup; the integrator bleeds off only through negative error, so above the floor the trim
+    returns to zero. Inactive while stalled.
     """
     if stalled:
         return 0.0, 0.0
     e = idle_rpm - speed_rpm
-    u_p = kp * e
-    gi = gov_int
-    if e > 0.0 or gi > 0.0:
-        gi = gi + ki * e * dt_s
-    gi = min(max(gi, 0.0), 1.0)
-    return gi, min(max(u_p + gi, 0.0), 1.0)
+    gi = min(max(gov_int + ki * e * dt_s, 0.0), 1.0)
+    return gi, min(max(kp * e + gi, 0.0), 1.0)
+
+
+@njit(cache=True)
+def iac_feedforward(plate_area_m2, idle_plate_area_m2, iac_area_m2):
+    """IAC 'dashpot' opening that replaces the plate area missing below the idle throttle position (0..1).
+
+    With it, closing the throttle below the idle position (8.58 deg, 6.5.1) keeps the idle air instead of
+    starving the engine; the PI trim above only has to cover load.
+    """
+    if iac_area_m2 <= 0.0:
+        return 0.0
+    return min(max((idle_plate_area_m2 - plate_area_m2) / iac_area_m2, 0.0), 1.0)
 
 
 @njit(cache=True)

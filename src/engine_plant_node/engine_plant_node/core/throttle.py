@@ -3,7 +3,7 @@ import math
 
 from numba import njit
 
-from .layout import (P_BORE, P_BYP_FLOW, P_BYP_P, P_BYP_T, P_CD, P_KAPPA, P_P_AMB, P_PR_LIN, P_R_AIR, P_SHAFT,
+from .layout import (P_BORE, P_GOV_FLOW, P_BYP_FLOW, P_BYP_P, P_BYP_T, P_CD, P_KAPPA, P_P_AMB, P_PR_LIN, P_R_AIR, P_SHAFT,
                      P_T_AMB, P_THETA0, P_T_MAN)
 
 
@@ -86,3 +86,10 @@ def throttle_flow_kg_s(theta_deg, p_man_pa, iac_opening, gov_flow_kg_s, P):
     t_up = P[P_T_AMB] if p_man_pa <= P[P_P_AMB] else P[P_T_MAN]
     plate = orifice_flow_kg_s(area, P[P_CD], P[P_P_AMB], t_up, p_man_pa, P[P_R_AIR], P[P_KAPPA], P[P_PR_LIN])
     return plate + bypass_flow_kg_s(P[P_BYP_FLOW] + iac_opening * gov_flow_kg_s, p_man_pa, P)
+
+
+@njit(cache=True)
+def iac_equivalent_area_m2(P):
+    """Plate area that passes the full IAC flow when choked at ambient conditions [m^2]."""
+    choked_flux = P[P_CD] * P[P_P_AMB] / math.sqrt(P[P_R_AIR] * P[P_T_AMB]) * flow_function(0.0, P[P_KAPPA])
+    return P[P_GOV_FLOW] / choked_flux
