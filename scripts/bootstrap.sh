@@ -163,11 +163,12 @@ fi
 
 # ---------------------------------------------------------------- 6. quick sanity check (every run)
 if ! "$VPY" - "${PKGS[@]##*/}" <<'PY'
-import importlib, importlib.metadata as md, sys
+import importlib.metadata as md, importlib.util, sys
 import rclpy, afr_hil_msgs.msg  # noqa: F401  (ROS runtime + our interfaces)
 for name in sys.argv[1:]:
-    md.distribution(name)          # installed (editable) distribution
-    importlib.import_module(name)  # importable package
+    md.distribution(name)                                 # installed (editable) distribution
+    if importlib.util.find_spec(name) is None:            # findable without importing (cheap)
+        sys.exit(f"package {name} is installed but not importable")
 PY
 then
   rm -f "$STAMPS"/*.stamp
