@@ -1,0 +1,192 @@
+"""drive_cycle_node: publishes throttle and load commands (and the vehicle state) for a scenario.
+
+Thin rclpy wrapper around ``drive_cycle_node.core`` (scenario -> profile; see core/scenarios.py).
+
+Parameters
+- ``scenario`` (string, default "ece15"): cycle name, dyno profile name, ``random:seed=..``,
+  ``constant:throttle=..,load=..`` or a CSV path.
+- ``vehicle_yaml`` (string, default "" = packaged config/vehicle.yaml); ``gear_strategy`` (string, "" = the
+  cycle's default: regulation / nedc / ftp75 / japan_10_15mode / default).
+- ``mode`` ("lockstep" | "realtime"); ``rate_hz`` (double, 100): control rate (lockstep: must match the
+  plant's control period); ``exit_on_finish`` (bool, true).
+
+Lockstep: each ``/engine/state`` with step k is answered by ``/plant/throttle_cmd`` and ``/plant/load_cmd``
+with step = k (a repeated step gets the same answer again, the profile is not advanced twice), plus
+``/vehicle/state``. Realtime: a wall-clock timer publishes at ``rate_hz`` using the latest engine state.
+At the end of the scenario a final VehicleState with cycle_finished = true is published, a summary is
+logged and the process exits 0.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from types import SimpleNamespace
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from afr_hil_msgs.msg import EngineState, LoadCommand, ThrottleCommand, VehicleState
+
+from .core.commands import InputCommand
+from .core.drive_cycle import DriveCycleProfile
+from .core.scenarios import make_scenario
+
+RPM_TO_RAD_S = math.pi / 30.0
+_MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
+
+
+def outputs_from_state(msg: EngineState) -> SimpleNamespace:
+    """The plant-output view a profile uses (SI units) from an EngineState message."""
+    return SimpleNamespace(omega_rad_s=msg.engine_speed_rpm * RPM_TO_RAD_S, torque_brake_nm=msg.brake_torque_nm,
+                           time_s=msg.time_s, flags=msg.flags)
+
+
+class DriveCycleNode(Node):
+    def __init__(self) -> None:
+        super().__init__("drive_cycle_node")
+        self.declare_parameter("scenario", "ece15")
+        self.declare_parameter("vehicle_yaml", "")
+        self.declare_parameter("gear_strategy", "")
+        self.declare_parameter("mode", "lockstep")
+        self.declare_parameter("rate_hz", 100.0)
+        self.declare_parameter("exit_on_finish", True)
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.mode = str(gp("mode"))
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode: must be 'lockstep' or 'realtime', got {self.mode!r}")
+        rate = float(gp("rate_hz"))
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"rate_hz: must be > 0, got {rate}")
+        self.dt_s = 1.0 / rate
+        self.exit_on_finish = bool(gp("exit_on_finish"))
+        self.scenario = str(gp("scenario"))
+        self.profile = make_scenario(self.scenario, vehicle_yaml=gp("vehicle_yaml") or None,
+                                     gear_strategy=gp("gear_strategy") or None, control_dt_s=self.dt_s)
+        self.is_cycle = isinstance(self.profile, DriveCycleProfile)
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+        self.pub_throttle = self.create_publisher(ThrottleCommand, "/plant/throttle_cmd", qos)
+        self.pub_load = self.create_publisher(LoadCommand, "/plant/load_cmd", qos)
+        self.pub_vehicle = self.create_publisher(VehicleState, "/vehicle/state", qos)
+        self.sub_state = self.create_subscription(EngineState, "/engine/state", self._on_state, qos)
+        self.latest: EngineState | None = None
+        self.last_step: int | None = None
+        self.last_cmd: InputCommand | None = None
+        self.k_rt = 0
+        self.done = False
+        if self.mode == "realtime":
+            self.timer = self.create_timer(self.dt_s, self._on_timer)
+        self.get_logger().info(f"scenario {self.scenario!r} ({type(self.profile).__name__}, "
+                               f"{self.profile.duration_s:g} s), mode {self.mode}, {rate:g} Hz")
+
+    # ------------------------------------------------------------------------------------------
+    def _publish(self, step: int, cmd: InputCommand) -> None:
+        stamp = self.get_clock().now().to_msg()
+        t = ThrottleCommand()
+        t.header.stamp = stamp
+        t.step = step
+        t.throttle_deg = float(cmd.throttle_deg)
+        ld = LoadCommand()
+        ld.header.stamp = stamp
+        ld.step = step
+        ld.mode = _MODES[cmd.load_mode]
+        ld.load_torque_nm = float(cmd.load_torque_nm)
+        ld.speed_rpm = float(cmd.speed_setpoint_rpm)
+        ld.extra_inertia_kg_m2 = float(cmd.extra_inertia_kg_m2)
+        ld.clutch_closed = bool(cmd.clutch_closed)
+        self.pub_throttle.publish(t)
+        self.pub_load.publish(ld)
+
+    def _vehicle_msg(self, step: int, time_s: float, cmd: InputCommand | None, finished: bool) -> VehicleState:
+        m = VehicleState()
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.step = step
+        m.time_s = float(time_s)
+        m.cycle_finished = finished
+        if self.is_cycle:
+            s = self.profile.status()
+            m.target_speed_kmh = s.target_speed_kmh
+            m.vehicle_speed_kmh = s.vehicle_speed_kmh
+            m.distance_m = s.distance_m
+            m.gear = s.gear
+            m.clutch_closed = s.clutch_closed
+            m.brake_force_n = s.brake_force_n
+            m.throttle_deg = s.throttle_deg
+            m.band_violations = s.band_violations
+        elif cmd is not None:
+            m.throttle_deg = float(cmd.throttle_deg)
+            m.clutch_closed = bool(cmd.clutch_closed)
+        return m
+
+    def _answer(self, step: int, time_s: float, state: EngineState | None) -> None:
+        outputs = outputs_from_state(state) if state is not None else None
+        if outputs is None:
+            outputs = SimpleNamespace(omega_rad_s=850.0 * RPM_TO_RAD_S, torque_brake_nm=None)
+        cmd = self.profile.command(step, time_s, None, outputs)
+        self.last_cmd = cmd
+        self._publish(step, cmd)
+        finished = time_s + 0.5 * self.dt_s >= self.profile.duration_s
+        self.pub_vehicle.publish(self._vehicle_msg(step, time_s, cmd, finished))
+        if finished:
+            self._finish(step, time_s)
+
+    def _on_state(self, msg: EngineState) -> None:
+        self.latest = msg
+        if self.mode != "lockstep" or self.done:
+            return
+        k = int(msg.step)
+        if self.last_step is not None and k <= self.last_step:
+            if k == self.last_step and self.last_cmd is not None:
+                self._publish(k, self.last_cmd)          # repeated step: same answer, profile not advanced
+            return
+        self.last_step = k
+        self._answer(k, float(msg.time_s), msg)
+
+    def _on_timer(self) -> None:
+        if self.done:
+            return
+        step = int(self.latest.step) if self.latest is not None else self.k_rt
+        self._answer(step, self.k_rt * self.dt_s, self.latest)
+        self.k_rt += 1
+
+    def _finish(self, step: int, time_s: float) -> None:
+        self.done = True
+        if self.is_cycle:
+            s = self.profile.summary()
+            self.get_logger().info(
+                f"cycle {s['cycle']} finished at {time_s:.2f} s: distance {s['distance_m']:.1f} m "
+                f"(trace {s['trace_distance_m']:.1f} m), band violations {s['band_violations']} "
+                f"({s['band_violation_time_s']:.2f} s, max error {s['max_speed_error_kmh']:.2f} km/h), "
+                f"overrun {s['overrun_time_s']:.1f} s, over-speed events {len(s['overspeed_events_s'])}, "
+                f"gear strategy {s['gear_strategy']}")
+        else:
+            self.get_logger().info(f"scenario {self.scenario} finished at {time_s:.2f} s (step {step})")
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    rc = 0
+    try:
+        node = DriveCycleNode()
+        while rclpy.ok() and not (node.done and node.exit_on_finish):
+            rclpy.spin_once(node, timeout_sec=0.1)
+        if node.done:
+            # let the reliable final messages go out before the participant disappears
+            for _ in range(5):
+                rclpy.spin_once(node, timeout_sec=0.05)
+    except KeyboardInterrupt:
+        rc = 0
+    except ValueError as exc:
+        print(f"drive_cycle_node: {exc}", file=sys.stderr)
+        rc = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""drive_cycle_node over real DDS.
+
+1. Lockstep protocol against an in-test plant stand-in (plant core + stoichiometric fuel): every step k is
+   answered with throttle and load commands carrying step = k, a final VehicleState has cycle_finished, and
+   the node exits 0.
+2. ECE-15 with the real engine_plant_node and stoich_injector_node processes (runs once those exist).
+"""
+import math
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+msgs = pytest.importorskip("afr_hil_msgs.msg")
+
+pytestmark = pytest.mark.dds
+
+
+def _qos():
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+
+
+class FakePlant:
+    """Publishes EngineState k, waits for both commands of step k, advances the plant core 10 ms."""
+
+    def __init__(self, domain_id):
+        import engine_plant_node.core as pc
+        self.pc = pc
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node("fake_plant", context=self.ctx)
+        self.pub = self.node.create_publisher(msgs.EngineState, "/engine/state", _qos())
+        self.thr, self.load, self.vehicle = {}, {}, []
+        self.node.create_subscription(msgs.ThrottleCommand, "/plant/throttle_cmd",
+                                      lambda m: self.thr.__setitem__(m.step, m), _qos())
+        self.node.create_subscription(msgs.LoadCommand, "/plant/load_cmd",
+                                      lambda m: self.load.__setitem__(m.step, m), _qos())
+        self.node.create_subscription(msgs.VehicleState, "/vehicle/state", self.vehicle.append, _qos())
+        self.params = pc.load_engine_params()
+        self.sim = pc.EngineSim(self.params, speed_rpm=850.0)
+        self.out = self.sim.advance(pc.EngineInputs(throttle_deg=8.58, fuel_inj_kg_s=0.0, load_mode="vehicle",
+                                                    clutch_closed=False), 0.01)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def state_msg(self, k):
+        m = msgs.EngineState()
+        m.step = k
+        m.time_s = k * 0.01
+        m.engine_speed_rpm = self.out.speed_rpm
+        m.brake_torque_nm = self.out.torque_brake_nm
+        m.flags = int(self.out.flags)
+        return m
+
+    def run(self, n_steps, proc, timeout_s=60.0):
+        deadline = time.monotonic() + timeout_s
+        # wait for discovery: publish step 0 until answered
+        k = 0
+        last_pub = 0.0
+        while k <= n_steps and time.monotonic() < deadline:
+            if k not in self.thr or k not in self.load:
+                if time.monotonic() - last_pub > (0.5 if k == 0 else 2.0):
+                    self.pub.publish(self.state_msg(k))
+                    last_pub = time.monotonic()
+                self.executor.spin_once(timeout_sec=0.01)
+                if proc.poll() is not None and (k not in self.thr):
+                    break
+                continue
+            t, ld = self.thr[k], self.load[k]
+            mode = {0: "torque", 1: "speed", 2: "vehicle"}[ld.mode]
+            fuel = max(self.sim.sensors().maf_kg_s, 0.0) / 14.7
+            self.out = self.sim.advance(self.pc.EngineInputs(
+                throttle_deg=t.throttle_deg, fuel_inj_kg_s=fuel, load_mode=mode, load_torque_nm=ld.load_torque_nm,
+                speed_setpoint_rad_s=ld.speed_rpm * math.pi / 30, extra_inertia_kg_m2=ld.extra_inertia_kg_m2,
+                clutch_closed=ld.clutch_closed), 0.01)
+            k += 1
+            if k <= n_steps:
+                self.pub.publish(self.state_msg(k))
+                last_pub = time.monotonic()
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and not any(v.cycle_finished for v in self.vehicle):
+            self.executor.spin_once(timeout_sec=0.05)
+        return k
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def fake_plant(ros_domain_id):
+    pytest.importorskip("engine_plant_node.core")
+    fp = FakePlant(ros_domain_id)
+    yield fp
+    fp.close()
+
+
+def test_lockstep_protocol_and_clean_exit(fake_plant, launch, node_cmd):
+    """Success: 2 s constant-throttle scenario -> 201 answered steps with matching step numbers, the last
+    VehicleState says cycle_finished, and the node exits 0 by itself."""
+    proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p",
+                           "scenario:=constant:throttle=20,load=40,duration=2"), name="drive_cycle_node")
+    k = fake_plant.run(200, proc, timeout_s=60.0)
+    assert k == 201, f"answered up to step {k}"
+    assert all(fake_plant.thr[i].step == i and fake_plant.load[i].step == i for i in range(201))
+    assert fake_plant.load[50].mode == msgs.LoadCommand.MODE_TORQUE and fake_plant.load[50].load_torque_nm == 40.0
+    assert fake_plant.vehicle and fake_plant.vehicle[-1].cycle_finished
+    assert proc.wait(timeout=15) == 0
+
+
+@pytest.mark.slow
+def test_ece15_over_dds_with_plant_stand_in_follows_band(fake_plant, launch, node_cmd):
+    proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "scenario:=ece15"),
+                  name="drive_cycle_node")
+    k = fake_plant.run(19500, proc, timeout_s=600.0)
+    assert k == 19501
+    final = [v for v in fake_plant.vehicle if v.cycle_finished]
+    assert final and final[-1].band_violations == 0
+    assert final[-1].distance_m == pytest.approx(1014.6, rel=0.005)
+    assert proc.wait(timeout=15) == 0
+
+
+@pytest.mark.slow
+def test_ece15_with_real_plant_and_stoich_injector(ros_domain_id, ros_env, launch, node_cmd):
+    """The bench as deployed: engine_plant_node (lockstep) + stoich_injector_node + drive_cycle_node."""
+    from afr_bench.procs import ExecutableNotFound
+    try:
+        plant_cmd = node_cmd("engine_plant_node", "engine_plant_node")
+        inj_cmd = node_cmd("engine_plant_node", "stoich_injector_node")
+    except ExecutableNotFound as exc:
+        pytest.skip(str(exc))
+    import importlib.util
+    if importlib.util.find_spec("engine_plant_node.node") is None:
+        pytest.skip("engine_plant_node.node not written yet")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    node = rclpy.create_node("ece15_observer", context=ctx)
+    states = []
+    node.create_subscription(msgs.VehicleState, "/vehicle/state", states.append, _qos())
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        launch(plant_cmd, name="engine_plant_node")
+        launch(inj_cmd, name="stoich_injector_node")
+        dc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "scenario:=ece15"),
+                    name="drive_cycle_node")
+        deadline = time.monotonic() + 900.0
+        while time.monotonic() < deadline and not any(s.cycle_finished for s in states):
+            ex.spin_once(timeout_sec=0.1)
+            if dc.poll() is not None and not any(s.cycle_finished for s in states):
+                for _ in range(20):
+                    ex.spin_once(timeout_sec=0.05)
+                break
+        final = [s for s in states if s.cycle_finished]
+        assert final, "no final VehicleState"
+        assert final[-1].band_violations == 0
+        assert dc.wait(timeout=15) == 0
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
