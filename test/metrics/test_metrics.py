@@ -149,3 +149,16 @@ def test_compute_run_metrics_and_markdown():
 def test_bad_input_raises_clear_error(bad):
     with pytest.raises(ValueError, match="time_s|afr"):
         M.compute_run_metrics("x", bad["time_s"], bad["afr"], TARGET)
+
+
+def test_valid_mask_excludes_samples_without_breaking_the_grid():
+    t, afr = square(amp=0.2)
+    bad = afr.copy()
+    bad[100:200] = np.inf  # e.g. fuel cut: no combustion AFR
+    valid = np.isfinite(bad)
+    rm = M.compute_run_metrics("fc", t, bad, TARGET, valid=valid)
+    # 900 valid samples of |e| = 0.2 -> 0.2 * 9.0 s; the excluded second adds nothing.
+    assert rm.afr_error_integral_s == pytest.approx(0.2 * 9.0)
+    assert rm.up_peak_afr == pytest.approx(TARGET + 0.2) and "100 sample(s) excluded" in rm.notes[0]
+    with pytest.raises(ValueError, match="valid"):
+        M.compute_run_metrics("fc", t, bad, TARGET, valid=np.zeros(t.size, dtype=bool))

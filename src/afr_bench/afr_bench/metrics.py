@@ -269,22 +269,39 @@ class RunMetrics:
 def compute_run_metrics(name: str, time_s, afr, target, *, stoich_afr: float = STOICH_AFR,
                         t_disturbance_s: float | None = None, t_start_s: float | None = None,
                         t_end_s: float | None = None, nox_pct=None, hc_pct=None, co_pct=None,
-                        band: float = SETTLING_BAND) -> RunMetrics:
+                        band: float = SETTLING_BAND, valid=None) -> RunMetrics:
     """Every metric for one run over the window [t_start_s, t_end_s] (whole record by default).
 
+    ``valid`` (bool per sample, optional) excludes samples (e.g. overrun fuel cut, where the AFR is not a
+    combustion AFR): they contribute zero error to the integrations (the 0.01 s grid is kept) and are left out
+    of the peaks, maximum error, std and settling. Excluded samples may hold any value, even non-finite.
     Efficiency arrays (if given) are averaged over the same window when they have one sample per AFR
     sample, otherwise over all their samples.
     """
     t = _as_time(time_s)
-    y = _as_signal("afr", afr, t.size)
+    notes: list[str] = []
+    if valid is not None:
+        v = np.asarray(valid, dtype=bool)
+        if v.shape != t.shape:
+            raise ValueError(f"valid: expected {t.size} flags, got shape {v.shape}")
+        r0 = np.broadcast_to(np.asarray(target, dtype=float), t.shape)
+        y0 = np.where(v, np.asarray(afr, dtype=float), r0)  # excluded -> zero error
+        if (~v).any():
+            notes.append(f"{int((~v).sum())} sample(s) excluded")
+    else:
+        v = np.ones(t.size, dtype=bool)
+        y0 = afr
+    y = _as_signal("afr", y0, t.size)
     r = _as_signal("target", target, t.size)
     m = _window(t, t_start_s, t_end_s)
+    lam_int = output_error_integration(t[m], y[m], r[m], stoich_afr=stoich_afr)
+    m &= v
+    if not m.any():
+        raise ValueError("valid: no valid sample in the window")
     tw, yw, rw = t[m], y[m], r[m]
     pe = max_transient_error(tw, yw, rw)
     pk = up_down_peaks(tw, yw)
-    lam_int = output_error_integration(tw, yw, rw, stoich_afr=stoich_afr)
     ts = None
-    notes: list[str] = []
     if t_disturbance_s is not None:
         if tw[0] <= t_disturbance_s <= tw[-1]:
             ts = settling_time_s(tw, yw, rw, t_disturbance_s, band)
