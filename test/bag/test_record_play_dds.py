@@ -189,6 +189,16 @@ def test_player_lockstep_replays_recorded_commands_exactly(launch, ros_env, ros_
         for k in range(n + n_extra):
             pub.publish(_state_obj(k))
             p.spin_until(lambda: all(k in g for g in got.values()), 10, f"commands of step {k}")
+        # Contract (lockstep rule 4): a re-published step is answered again, an older step is ignored.
+        count = {"n": 0}
+        p.node.create_subscription(ThrottleCommand, "/plant/throttle_cmd",
+                                   lambda d: count.__setitem__("n", count["n"] + 1), p.qos(), raw=True)
+        p.spin_for(0.3)
+        pub.publish(_state_obj(n + n_extra - 1))
+        p.spin_until(lambda: count["n"] == 1, 10, "answer to the repeated step")
+        pub.publish(_state_obj(3))
+        p.spin_for(1.0)
+        assert count["n"] == 1
     finally:
         p.close()
     for topic in got:

@@ -15,6 +15,8 @@ Parameters: ``afr_source`` (cylinder | sensor), ``exclude_flags`` (EngineState.F
 flags still get an instantaneous efficiency but are left out of the means, e.g. 2 = fuel cut, where no exhaust
 is being converted), ``reset_on_step_zero`` (true: a step 0 after other steps starts new means -- a new run).
 A NaN AFR is not looked up (counted, warned); +inf (no fuel) clamps to the lean end of the tables.
+A re-published step (docs/ARCHITECTURE.md lockstep rule 4) is answered with the cached message and not averaged
+again; steps older than the last one are ignored.
 """
 from __future__ import annotations
 
@@ -47,6 +49,7 @@ class CatalystNode:
         self.rejected = 0
         self.clamped = 0
         self._last_step: int | None = None
+        self._last_out = None
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
         self.pub = self.node.create_publisher(CatalystState, "/catalyst/state", qos)
@@ -61,9 +64,17 @@ class CatalystNode:
         return float(st.lambda_sensor) * stoich
 
     def _on_state(self, st) -> None:
-        if self.reset_on_step_zero and st.step == 0 and self._last_step not in (None, 0):
+        k = int(st.step)
+        if self.reset_on_step_zero and k == 0 and self._last_step not in (None, 0):
             self.means.reset()
-        self._last_step = int(st.step)
+            self._last_out = None
+        elif self._last_step is not None and k <= self._last_step:
+            # A re-published step (lockstep rule 4) must not be averaged twice: repeat the cached answer;
+            # older steps are ignored.
+            if k == self._last_step and self._last_out is not None:
+                self.pub.publish(self._last_out)
+            return
+        self._last_step = k
         afr = self._afr(st)
         if math.isnan(afr):
             self.rejected += 1
@@ -81,6 +92,7 @@ class CatalystNode:
         out.nox_efficiency_pct, out.hc_efficiency_pct, out.co_efficiency_pct = eff.nox_pct, eff.hc_pct, eff.co_pct
         out.nox_mean_pct, out.hc_mean_pct, out.co_mean_pct = m.nox_pct, m.hc_pct, m.co_pct
         out.samples = m.samples
+        self._last_out = out
         self.pub.publish(out)
 
 

@@ -1,7 +1,8 @@
 """Loss detection from the bench's step counters (ROS-free).
 
 Every state/command message of the bench carries ``uint64 step`` (the lockstep period index). A lossless
-recording of a topic therefore holds every step of a contiguous range exactly once. ``StepTracker`` collects
+recording of a topic therefore holds every step of a contiguous range at least once (a step can appear twice:
+the plant re-publishes a step that got no answer, docs/ARCHITECTURE.md lockstep rule 4). ``StepTracker`` collects
 the steps seen per topic and reports, per topic: the range, missing steps (as inclusive ranges), duplicates,
 out-of-order arrivals; and across topics whether a topic's range is shorter than the union range (messages
 published before the recorder matched, or lost at the end).
@@ -61,7 +62,8 @@ class StepTracker:
             info["head_missing_vs_union"] = int(info["first_step"] - union_lo)
             info["tail_missing_vs_union"] = int(union_hi - info["last_step"])
         no_step = {t: n for t, n in self._counts.items() if t not in self._steps}
-        lossless = all(i["missing_steps"] == 0 and i["duplicates"] == 0 for i in topics.values())
+        # Duplicates are not losses: the plant re-publishes a step that got no answer (contract, lockstep 4).
+        lossless = all(i["missing_steps"] == 0 for i in topics.values())
         return {
             "lossless": bool(lossless),
             "union_first_step": union_lo,

@@ -60,6 +60,8 @@ class LockstepResponder:
         self.held = 0
         self.answered: set[int] = set()
         self.repeated = 0
+        self.stale = 0
+        self.answered_max = -1
         self.done = False
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -73,9 +75,13 @@ class LockstepResponder:
         if k > self.table.last_step and self.at_end == "exit":
             self.done = True
             return
+        if self.answered and k < max(self.answered_max, 0):
+            self.stale += 1  # contract: ignore steps older than the last one answered
+            return
         if k in self.answered:
-            self.repeated += 1
+            self.repeated += 1  # a re-published step: answer again with the same (recorded) bytes
         self.answered.add(k)
+        self.answered_max = max(self.answered_max, k)
         for topic, pub in self.pubs.items():
             cdr, exact = self.table.lookup(topic, k, hold=True)
             pub.publish(cdr)
@@ -148,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             while ok() and not resp.done:
                 ex.spin_once(timeout_sec=0.1)
             print(f"[play] lockstep: {len(resp.answered)} steps answered, {resp.exact} exact commands, "
-                  f"{resp.held} held, {resp.repeated} repeated requests", flush=True)
+                  f"{resp.held} held, {resp.repeated} repeated requests, {resp.stale} stale ignored", flush=True)
         else:
             pubs = {t: node.create_publisher(ts.rclpy_class(types[t]), t, _qos(t, a.bag)) for t in sel}
             clock_pub = None
