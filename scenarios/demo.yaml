@@ -1,7 +1,6 @@
 # The README's main command (`bash scripts/demo.sh` = `afr-bench up scenarios/demo.yaml`).
 # For now: the plant in lockstep, the stoichiometric feed-forward injector, and a scripted throttle/load profile
 # from the input node; each prints what it does. Format: see scenarios/README.md.
-# NOTE for the node owners: parameter names below are the intended ones; adjust them together with the nodes.
 name: demo
 description: 4G64 plant + stoich_ff injector under a scripted throttle/load step profile (lockstep)
 nodes:
@@ -19,7 +18,8 @@ nodes:
     pkg: drive_cycle_node
     exe: drive_cycle_node
     parameters:
-      profile: demo_steps
+      scenario: step_5_3_3   # thesis 5.3.3 throttle/load step test (drive_cycle_node.core.profiles)
+      mode: lockstep
 end:
   node: drive_cycle        # the input node exits 0 at the end of its profile = scenario finished
   timeout_s: 300           # fail if it has not finished by then

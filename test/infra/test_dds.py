@@ -1,7 +1,8 @@
 """Real DDS between real processes on a unique ROS domain (the bench's transport, not a mock).
 
 Success means: 50 reliable EcuSensors from one process arrive in another, each exactly once, in order; and the
-stoichiometric injector answers each lockstep step with fuel = MAF / AFR for the right step.
+stoichiometric injector answers each lockstep step with fuel = MAF / AFR for the right step, answers a repeated
+step with its cached answer and ignores stale steps (ARCHITECTURE.md lockstep rule 4).
 """
 from __future__ import annotations
 
@@ -37,14 +38,15 @@ def test_two_processes_exchange_50_of_50_ecu_sensor_messages(launch):
 @pytest.mark.dds
 def test_stoich_injector_answers_every_lockstep_step(launch, node_cmd):
     injector = launch(node_cmd("engine_plant_node", "stoich_injector_node"), name="stoich")
-    plant = launch([sys.executable, NODES / "fake_plant.py", "--mode", "lockstep", "--steps", "100"],
-                   name="plant")
+    plant = launch([sys.executable, NODES / "fake_plant.py", "--mode", "lockstep", "--steps", "100",
+                    "--repeat-every", "25"], name="plant")
     assert plant.wait(timeout=90) == 0, plant.log_text()
     result = _result(plant)
     assert result["answered"] == 100 and result["errors"] == []
+    assert result["messages"] == 103  # 100 steps + 3 repeated steps (25, 50, 75) answered again; stale ignored
     assert injector.running(), "the injector must keep running after the plant finished"
     assert injector.stop(timeout_s=10) in (0,), injector.log_text()
-    assert "stopping after 100 answered steps" in injector.log_text()
+    assert "stopping after 100 answered steps, 0 bad inputs, 3 repeated, 3 stale" in injector.log_text()
 
 
 @pytest.mark.dds

@@ -8,6 +8,9 @@ the reference "controller" for the plant's benchmarks and the demo, and what a c
 Parameters:
 - ``afr_target`` (double, default 14.7 [-]): desired air/fuel ratio; must be finite and within 5..30.
 
+Repeated and stale steps (ARCHITECTURE.md lockstep rule 4): a repeated step k is answered with the cached answer
+for k (not recomputed), a step older than the last answered one is ignored.
+
 Malformed sensor values (NaN, inf, negative MAF) give a zero fuel command for that step plus a rate-limited
 warning, never a NaN on the wire.
 """
@@ -64,6 +67,9 @@ class StoichInjectorNode(Node):
         self._sub = self.create_subscription(EcuSensors, "/engine/sensors", self._on_sensors, LOCKSTEP_QOS)
         self.answered = 0
         self.bad_inputs = 0
+        self.repeats = 0
+        self.stale = 0
+        self._last_cmd: InjectorCommand | None = None
         self.get_logger().info(f"stoich_ff ready: fuel = MAF / {self._afr_target:g}")
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -78,6 +84,16 @@ class StoichInjectorNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_sensors(self, msg: EcuSensors) -> None:
+        last = self._last_cmd
+        if last is not None and msg.step == last.step:
+            self.repeats += 1           # the plant re-sent step k: answer it again, identically
+            self._pub.publish(last)
+            return
+        if last is not None and msg.step < last.step:
+            self.stale += 1
+            self.get_logger().warn(f"ignoring stale step {msg.step} (last answered {last.step})",
+                                   throttle_duration_sec=1.0)
+            return
         fuel = stoich_fuel_g_s(msg.mass_air_flow_g_s, self._afr_target)
         if fuel is None:
             self.bad_inputs += 1
@@ -92,6 +108,7 @@ class StoichInjectorNode(Node):
         cmd.fuel_mass_flow_g_s = fuel
         cmd.controller_name = CONTROLLER_NAME
         self._pub.publish(cmd)
+        self._last_cmd = cmd
         self.answered += 1
         if self.answered == 1 or self.answered % 1000 == 0:
             self.get_logger().info(f"answered {self.answered} steps (step {msg.step}: "
@@ -114,7 +131,12 @@ def main(args=None) -> int:
         if type(exc).__name__ != "RCLError":
             raise
     finally:
-        node.get_logger().info(f"stopping after {node.answered} answered steps, {node.bad_inputs} bad inputs")
+        summary = (f"stopping after {node.answered} answered steps, {node.bad_inputs} bad inputs, "
+                   f"{node.repeats} repeated, {node.stale} stale")
+        if rclpy.ok():
+            node.get_logger().info(summary)
+        else:  # a signal already shut the context down: /rosout is gone, the console is not
+            print(f"[stoich_injector] {summary}", file=sys.stderr, flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -8,7 +8,9 @@ Modes
   until the reliable writer has them acknowledged, exit 0.
 - ``forever``: publish at ``--rate-hz`` until SIGINT/SIGTERM (exit 0).
 
-MAF of step k is 2.0 + 0.1 * k [g/s] (known to the checker). Prints one JSON summary line prefixed ``RESULT``.
+MAF of step k is 2.0 + 0.1 * k [g/s] (known to the checker). With ``--repeat-every N`` the lockstep mode also
+re-sends every N-th step with a different MAF (the answer must be the cached one for that step) and then the
+previous step (a stale step: it must not be answered). Prints one JSON summary line prefixed ``RESULT``.
 """
 import argparse
 import json
@@ -63,15 +65,18 @@ def main():
     ap.add_argument("--wait-subscribers", type=int, default=1)
     ap.add_argument("--step-timeout", type=float, default=5.0)
     ap.add_argument("--match-timeout", type=float, default=20.0)
+    ap.add_argument("--repeat-every", type=int, default=0)
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=[sys.argv[0]] + ros_args)
     node = rclpy.create_node("fake_plant")
     pub = node.create_publisher(EcuSensors, "/engine/sensors", QOS)
     answers = {}
+    all_answers = []
     errors = []
 
     def on_cmd(msg: InjectorCommand):
         answers.setdefault(msg.step, msg)
+        all_answers.append(msg)
 
     node.create_subscription(InjectorCommand, "/plant/injector_cmd", on_cmd, QOS)
     result = {"mode": args.mode}
@@ -101,7 +106,24 @@ def main():
                     errors.append(f"step {k}: fuel {a.fuel_mass_flow_g_s} != {want}")
                 if a.header.stamp.sec != k // 100 or a.header.stamp.nanosec != (k % 100) * 10_000_000:
                     errors.append(f"step {k}: stamp not copied")
-            result.update(answered=len(answers), steps=args.steps, errors=errors[:5])
+                if args.repeat_every and k % args.repeat_every == 0 and k > 0:
+                    n_before = len(all_answers)
+                    again = sensors(k)
+                    again.mass_air_flow_g_s = 99.0          # a recomputed answer would differ
+                    pub.publish(again)
+                    if not wait_until(node, lambda: len(all_answers) > n_before, args.step_timeout):
+                        errors.append(f"step {k}: repeated step not answered")
+                    elif all_answers[-1].step != k or all_answers[-1].fuel_mass_flow_g_s != a.fuel_mass_flow_g_s:
+                        errors.append(f"step {k}: repeated step answered differently")
+                    n_before = len(all_answers)
+                    stale = sensors(k - 1)
+                    stale.mass_air_flow_g_s = 77.0
+                    pub.publish(stale)
+                    wait_until(node, lambda: len(all_answers) > n_before, 0.3)
+                    if len(all_answers) > n_before:
+                        errors.append(f"step {k - 1}: stale step was answered")
+            result.update(answered=len(answers), steps=args.steps, errors=errors[:5],
+                          messages=len(all_answers))
             print(f"lockstep: {len(answers)}/{args.steps} steps answered, {len(errors)} error(s)", flush=True)
             rc = 0 if not errors and len(answers) == args.steps else 1
         elif args.mode == "burst":
