@@ -1,0 +1,365 @@
+"""engine_plant_node: the 4G64 plant as a ROS 2 node (thin layer: parameters, messages, timing).
+
+Lockstep mode (simulated time): publish /clock and the state of step k, advance one control period when the
+throttle, load and injector commands for step k are in. Real-time mode: a wall-clock loop at publish_rate_hz
+using the latest commands, with deadline statistics. Physics lives in engine_plant_node.core.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+import rclpy.executors
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from afr_hil_msgs.msg import (EcuSensors, EngineState, InjectorCommand, LambdaSensor, LoadCommand,
+                              PlantDiagnostics, ThrottleCommand)
+
+from .core import EngineInputs, EngineSim, Sensors, load_engine_params
+from .core import layout as L
+from .core.loop_stats import LoopStats
+from .core.watchdog import InjectorWatchdog, fallback_fuel_kg_s
+from .core.wire import g_s_to_kg_s, outputs_to_wire, rpm_to_rad_s, sensors_to_wire
+
+try:
+    from rosgraph_msgs.msg import Clock
+except ImportError:  # pragma: no cover - rosgraph_msgs ships with rclpy
+    Clock = None
+
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+LOAD_MODE_NAMES = {LoadCommand.MODE_TORQUE: "torque", LoadCommand.MODE_SPEED: "speed",
+                   LoadCommand.MODE_VEHICLE: "vehicle"}
+
+PARAMS = {
+    # name: (default, description)
+    "engine_file": ("", "engine YAML; empty = the packaged Mitsubishi 4G64 (config/4g64.yaml)"),
+    "mode": ("lockstep", "lockstep (simulated time, /clock, waits for step-k commands) | realtime (wall clock)"),
+    "dyno_mode": ("torque", "load mode until the first LoadCommand arrives: torque | speed | vehicle"),
+    "physics_dt_s": (0.0, "physics step [s]; 0 = the engine file's dt_s (1 ms)"),
+    "publish_rate_hz": (100.0, "control / publish rate [Hz]; its period must be a whole number of physics steps"),
+    "initial_speed_rpm": (850.0, "initial engine speed [rpm] (settled start)"),
+    "initial_throttle_deg": (8.58, "throttle the initial manifold state is settled for [deg]"),
+    "initial_load_nm": (0.0, "load torque until the first LoadCommand [N m]"),
+    "watchdog_steps": (10, "control steps without an injector command before open-loop stoichiometric fallback"),
+    "injector_timeout_s": (0.25, "lockstep: wall time to wait for the injector command of a step [s]"),
+    "republish_s": (2.0, "lockstep: re-publish step k if no command arrived for it within this time [s]"),
+    "wait_for_peers_s": (15.0, "wait this long for subscribers/publishers to match before starting [s]"),
+    "duration_s": (0.0, "stop after this simulated time [s]; 0 = run until shut down"),
+    "spark_at_mbt": (True, "spark at MBT (Eqs 3.36-3.38); false = use spark_advance_deg"),
+    "spark_advance_deg": (15.0, "fixed spark advance when spark_at_mbt is false [deg BTDC]"),
+    "diagnostics_every_steps": (100, "publish /plant/diagnostics every N steps"),
+}
+
+
+class ParameterError(ValueError):
+    pass
+
+
+class EnginePlantNode(Node):
+    def __init__(self, **overrides) -> None:
+        super().__init__("engine_plant")
+        for name, (default, desc) in PARAMS.items():
+            self.declare_parameter(name, overrides.get(name, default), ParameterDescriptor(description=desc))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        try:
+            self.engine = load_engine_params(g("engine_file") or None)
+        except (OSError, ValueError) as e:
+            raise ParameterError(f"engine_file: {e}") from None
+        self.mode = g("mode")
+        if self.mode not in ("lockstep", "realtime"):
+            raise ParameterError(f"mode: must be 'lockstep' or 'realtime', got {self.mode!r}")
+        if g("dyno_mode") not in ("torque", "speed", "vehicle"):
+            raise ParameterError(f"dyno_mode: must be torque | speed | vehicle, got {g('dyno_mode')!r}")
+        dt = float(g("physics_dt_s")) or self.engine.dt_s
+        rate = float(g("publish_rate_hz"))
+        if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
+            raise ParameterError(f"publish_rate_hz: must be within 1..1000, got {rate}")
+        if not (1e-5 <= dt <= 0.01):
+            raise ParameterError(f"physics_dt_s: must be within 1e-5..0.01 s, got {dt}")
+        self.period_s = 1.0 / rate
+        self.n_phys = round(self.period_s / dt)
+        if self.n_phys < 1 or abs(self.n_phys * dt - self.period_s) > 1e-9:
+            raise ParameterError(f"publish_rate_hz: period {self.period_s} s is not a whole number of "
+                                 f"{dt} s physics steps")
+        for n in ("watchdog_steps", "diagnostics_every_steps"):
+            if int(g(n)) < 1:
+                raise ParameterError(f"{n}: must be >= 1, got {g(n)}")
+        for n in ("injector_timeout_s", "republish_s", "wait_for_peers_s", "duration_s"):
+            if not (math.isfinite(float(g(n))) and float(g(n)) >= 0.0):
+                raise ParameterError(f"{n}: must be a finite number >= 0, got {g(n)}")
+        try:
+            self.sim = EngineSim(self.engine, dt_s=dt, speed_rpm=float(g("initial_speed_rpm")),
+                                 throttle_deg=float(g("initial_throttle_deg")))
+        except ValueError as e:
+            raise ParameterError(f"initial state: {e}") from None
+        self.watchdog = InjectorWatchdog(int(g("watchdog_steps")))
+        self.spark = None if g("spark_at_mbt") else float(g("spark_advance_deg"))
+        self.duration_s = float(g("duration_s"))
+        self.injector_timeout_s = float(g("injector_timeout_s"))
+        self.republish_s = float(g("republish_s"))
+        self.wait_for_peers_s = float(g("wait_for_peers_s"))
+        self.diag_every = int(g("diagnostics_every_steps"))
+
+        # latest commands (real time) and per-step commands (lockstep)
+        self.throttle_deg = float(g("initial_throttle_deg"))
+        self.load = {"mode": g("dyno_mode"), "torque": float(g("initial_load_nm")),
+                     "speed_rad_s": self.sim.x[L.S_OMEGA], "inertia": 0.0, "clutch": True}
+        self.fuel_new: tuple[float, str] | None = None
+        self.step_throttle: dict[int, float] = {}
+        self.step_load: dict[int, dict] = {}
+        self.step_fuel: dict[int, tuple[float, str]] = {}
+        self.k = 0
+        self.rejected = 0
+        self.clamped = 0
+        self.stats = LoopStats(self.period_s)
+        self._warn_t: dict[str, float] = {}
+
+        self.pub_state = self.create_publisher(EngineState, "/engine/state", LOCKSTEP_QOS)
+        self.pub_sensors = self.create_publisher(EcuSensors, "/engine/sensors", LOCKSTEP_QOS)
+        self.pub_lambda = self.create_publisher(LambdaSensor, "/engine/lambda", LOCKSTEP_QOS)
+        self.pub_diag = self.create_publisher(PlantDiagnostics, "/plant/diagnostics", LOCKSTEP_QOS)
+        self.pub_clock = (self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+                          if Clock is not None and self.mode == "lockstep" else None)
+        self.sub_thr = self.create_subscription(ThrottleCommand, "/plant/throttle_cmd", self._on_throttle,
+                                                LOCKSTEP_QOS)
+        self.sub_load = self.create_subscription(LoadCommand, "/plant/load_cmd", self._on_load, LOCKSTEP_QOS)
+        self.sub_inj = self.create_subscription(InjectorCommand, "/plant/injector_cmd", self._on_injector,
+                                                LOCKSTEP_QOS)
+        self.get_logger().info(
+            f"{self.engine.name}: {self.mode}, {rate:g} Hz control, {dt * 1e3:g} ms physics "
+            f"({self.n_phys} steps/period), watchdog {self.watchdog.timeout_steps} steps")
+
+    # ---------------------------------------------------------------- input callbacks (validation only)
+    def _warn(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._warn_t.get(key, -1e9) > 2.0:       # rate-limited: once per 2 s per kind
+            self._warn_t[key] = now
+            self.get_logger().warning(text)
+
+    def _reject(self, what: str, why: str) -> None:
+        self.rejected += 1
+        self._warn(what, f"rejected {what}: {why} (rejected so far: {self.rejected})")
+
+    def _on_throttle(self, msg: ThrottleCommand) -> None:
+        if not math.isfinite(msg.throttle_deg):
+            return self._reject("throttle command", f"throttle_deg = {msg.throttle_deg}")
+        self.throttle_deg = msg.throttle_deg
+        if msg.step >= self.k:
+            self.step_throttle[msg.step] = msg.throttle_deg
+
+    def _on_load(self, msg: LoadCommand) -> None:
+        mode = LOAD_MODE_NAMES.get(msg.mode)
+        if mode is None:
+            return self._reject("load command", f"unknown mode {msg.mode}")
+        for f in ("load_torque_nm", "speed_rpm", "extra_inertia_kg_m2"):
+            if not math.isfinite(getattr(msg, f)):
+                return self._reject("load command", f"{f} = {getattr(msg, f)}")
+        load = {"mode": mode, "torque": msg.load_torque_nm, "speed_rad_s": rpm_to_rad_s(msg.speed_rpm),
+                "inertia": msg.extra_inertia_kg_m2, "clutch": bool(msg.clutch_closed)}
+        self.load = load
+        if msg.step >= self.k:
+            self.step_load[msg.step] = load
+
+    def _on_injector(self, msg: InjectorCommand) -> None:
+        if not math.isfinite(msg.fuel_mass_flow_g_s):
+            return self._reject("injector command", f"fuel_mass_flow_g_s = {msg.fuel_mass_flow_g_s}")
+        cmd = (g_s_to_kg_s(msg.fuel_mass_flow_g_s), msg.controller_name or "?")
+        self.fuel_new = cmd
+        if msg.step >= self.k:
+            self.step_fuel[msg.step] = cmd
+
+    # ---------------------------------------------------------------- stepping
+    def _advance(self, throttle_deg: float, load: dict, fuel: tuple[float, str] | None) -> None:
+        fb = fallback_fuel_kg_s(float(self.sim._batch.O[0][L.O_MDOT_TH]), self.engine.fuel.afr_stoich)
+        fuel_kg_s, source = self.watchdog.update(None if fuel is None else fuel[0],
+                                                 "" if fuel is None else fuel[1], fb)
+        inp = EngineInputs(throttle_deg=throttle_deg, fuel_inj_kg_s=fuel_kg_s, load_mode=load["mode"],
+                           load_torque_nm=load["torque"], speed_setpoint_rad_s=load["speed_rad_s"],
+                           extra_inertia_kg_m2=load["inertia"], clutch_closed=load["clutch"],
+                           spark_advance_deg=self.spark)
+        o = self.sim.advance(inp, self.period_s)
+        if o.flags & L.FLAG_INPUT_CLAMPED:
+            self.clamped += 1
+            self._warn("clamp", f"step {self.k}: input out of range, clamped (clamped so far: {self.clamped})")
+        self.source = source
+        self.k += 1
+
+    def _stamp(self, msg) -> None:
+        if self.mode == "lockstep":
+            t = float(self.sim._batch.O[0][L.O_TIME])
+            msg.header.stamp.sec = int(t)
+            msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+        else:
+            msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = "engine"
+
+    def _publish_state(self) -> None:
+        o = self.sim._batch.O[0]
+        flags = int(o[L.O_FLAGS]) | (L.FLAG_WATCHDOG if self.watchdog.active else 0)
+        if self.pub_clock is not None:
+            c = Clock()
+            t = float(o[L.O_TIME])
+            c.clock.sec, c.clock.nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
+            self.pub_clock.publish(c)
+        s = EcuSensors()
+        self._stamp(s)
+        s.step, s.dt_s = self.k, self.period_s
+        for key, val in sensors_to_wire(Sensors.from_outputs(o, self.engine)).items():
+            setattr(s, key, val)
+        self.pub_sensors.publish(s)
+        lam = LambdaSensor()
+        lam.header = s.header
+        lam.step, lam.lambda_value = self.k, s.lambda_sensor
+        lam.afr = s.lambda_sensor * self.engine.fuel.afr_stoich
+        lam.saturated = bool(int(o[L.O_FLAGS]) & L.FLAG_SENSOR_SATURATED)
+        self.pub_lambda.publish(lam)
+        st = EngineState()
+        st.header = s.header
+        st.step = self.k
+        for key, val in outputs_to_wire(o, self.engine.fuel.afr_stoich).items():
+            setattr(st, key, val)
+        st.flags = flags
+        st.fuel_source = getattr(self, "source", "initial")
+        self.pub_state.publish(st)
+        if self.k % self.diag_every == 0:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        d = PlantDiagnostics()
+        self._stamp(d)
+        d.step, d.mode = self.k, self.mode
+        d.rejected_inputs, d.clamped_inputs = self.rejected, self.clamped
+        d.watchdog_activations = self.watchdog.activations
+        sm = self.stats.summary()
+        d.missed_deadlines = sm["missed_deadlines"]
+        d.loop_time_p50_ms, d.loop_time_p99_ms = sm["compute_p50_ms"], sm["compute_p99_ms"]
+        d.loop_time_max_ms, d.period_jitter_p99_ms = sm["compute_max_ms"], sm["lateness_p99_ms"]
+        self.pub_diag.publish(d)
+
+    def _finished(self) -> bool:
+        return self.duration_s > 0.0 and self.sim.x[L.S_TIME] >= self.duration_s - 1e-9
+
+    # ---------------------------------------------------------------- loops
+    def _count_pub(self, topic: str) -> int:
+        return self.count_publishers(topic)
+
+    def wait_for_peers(self, executor) -> None:
+        """Block until the state/sensor readers and command writers are matched (or the timeout)."""
+        t0 = time.monotonic()
+        while rclpy.ok():
+            have_inputs = self.pub_state.get_subscription_count() > 0 and self._count_pub("/plant/throttle_cmd") > 0
+            have_ctrl = self.pub_sensors.get_subscription_count() > 0 and self._count_pub("/plant/injector_cmd") > 0
+            if have_inputs and have_ctrl:
+                return
+            if time.monotonic() - t0 > self.wait_for_peers_s:
+                self.get_logger().warning(
+                    f"starting without {'an input node' if not have_inputs else ''}"
+                    f"{' and ' if not (have_inputs or have_ctrl) else ''}"
+                    f"{'an injector controller' if not have_ctrl else ''} after {self.wait_for_peers_s:g} s")
+                return
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.2)   # let the readers' side of the match settle too
+
+    def run_lockstep(self, executor) -> None:
+        self.wait_for_peers(executor)
+        self._publish_state()
+        t_pub = time.monotonic()
+        t_inputs = None
+        while rclpy.ok() and not self._finished():
+            executor.spin_once(timeout_sec=0.002)
+            k = self.k
+            have_inputs = k in self.step_throttle and k in self.step_load
+            now = time.monotonic()
+            if not have_inputs:
+                if now - t_pub > self.republish_s:
+                    self._warn("wait", f"step {k}: still waiting for the throttle/load commands; re-publishing")
+                    self._publish_state()
+                    t_pub = now
+                continue
+            if t_inputs is None:
+                t_inputs = now
+            fuel = self.step_fuel.get(k)
+            if fuel is None:
+                expect = self._count_pub("/plant/injector_cmd") > 0
+                if expect and now - t_inputs < self.injector_timeout_s:
+                    continue
+            t0 = time.monotonic()
+            self._advance(self.step_throttle.pop(k), self.step_load.pop(k), self.step_fuel.pop(k, None))
+            for d in (self.step_throttle, self.step_load, self.step_fuel):
+                for old in [s for s in d if s < self.k]:
+                    del d[old]
+            self._publish_state()
+            t1 = time.monotonic()
+            self.stats.record(t0, t0, t1)
+            t_pub, t_inputs = t1, None
+
+    def run_realtime(self, executor) -> None:
+        self.wait_for_peers(executor)
+        self._publish_state()
+        next_t = time.monotonic() + self.period_s
+        while rclpy.ok() and not self._finished():
+            rem = next_t - time.monotonic()
+            if rem > 0.0:
+                executor.spin_once(timeout_sec=min(rem, 0.005))
+                continue
+            t0 = time.monotonic()
+            fuel, self.fuel_new = self.fuel_new, None
+            self._advance(self.throttle_deg, self.load, fuel)
+            self._publish_state()
+            t1 = time.monotonic()
+            self.stats.record(next_t, t0, t1)
+            next_t += self.period_s
+            if t1 > next_t + self.period_s:          # far behind: re-anchor instead of bursting to catch up
+                next_t = t1 + self.period_s
+
+    def log_summary(self) -> None:
+        sm = self.stats.summary()
+        self.get_logger().info(
+            f"finished at step {self.k} (t = {self.sim.x[L.S_TIME]:.2f} s): rejected {self.rejected}, clamped "
+            f"{self.clamped}, watchdog activations {self.watchdog.activations}, missed deadlines "
+            f"{sm['missed_deadlines']}, step compute p50 {sm['compute_p50_ms']:.3f} ms p99 "
+            f"{sm['compute_p99_ms']:.3f} ms, lateness p99 {sm['lateness_p99_ms']:.3f} ms")
+        if rclpy.ok():
+            self._publish_diagnostics()
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=sys.argv if argv is None else argv)
+    node = None
+    try:
+        try:
+            node = EnginePlantNode()
+        except ParameterError as e:
+            rclpy.logging.get_logger("engine_plant").error(f"invalid parameter: {e}")
+            return 2
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        (node.run_lockstep if node.mode == "lockstep" else node.run_realtime)(executor)
+        node.log_summary()
+        time.sleep(0.3)   # let the last messages leave before the participant goes away
+        return 0
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        if node is not None:
+            try:
+                node.log_summary()
+            except Exception:  # noqa: BLE001 - the context may already be gone; the summary is best effort
+                pass
+        return 0
+    except Exception as e:  # rclpy raises RCLError when the context is shut down by a signal mid-spin
+        if "context is not valid" in str(e) or "rcl_shutdown already called" in str(e):
+            return 0
+        raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""engine_plant_node over real DDS: lockstep determinism and equality with the in-process core run, the injector
+watchdog, malformed input, and the real-time loop."""
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine_plant_node.core import EngineInputs, EngineSim, load_engine_params
+from engine_plant_node.core import layout as L
+from engine_plant_node.core.wire import g_s_to_kg_s, outputs_to_wire
+
+NODES = Path(__file__).parent / "nodes"
+sys.path.insert(0, str(NODES))
+from script_input_node import FIELDS, schedule  # noqa: E402
+
+pytestmark = pytest.mark.dds
+STEPS = 300
+
+
+def _read(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def _run_plant_with_script(launch, node_cmd, tmp_path, name, script_args=(), plant_args=(), timeout=90):
+    out = tmp_path / f"{name}.jsonl"
+    plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args",
+                            "-p", "wait_for_peers_s:=20.0", *plant_args), name=f"plant_{name}")
+    script = launch([sys.executable, str(NODES / "script_input_node.py"), "--steps", str(STEPS), "--out", str(out),
+                     *script_args], name=f"script_{name}")
+    assert script.wait(timeout=timeout) == 0
+    plant.stop()
+    return _read(out), plant
+
+
+def _in_process(steps=STEPS, fuel=True):
+    p = load_engine_params()
+    sim = EngineSim(p, speed_rpm=850.0, throttle_deg=8.58)
+    rows = [outputs_to_wire(sim._batch.O[0], p.fuel.afr_stoich)]
+    for k in range(steps):
+        thr, load, f = schedule(k)
+        sim.advance(EngineInputs(throttle_deg=thr, fuel_inj_kg_s=g_s_to_kg_s(f), load_torque_nm=load), 0.01)
+        rows.append(outputs_to_wire(sim._batch.O[0], p.fuel.afr_stoich))
+    return rows
+
+
+NUMERIC = [f for f in FIELDS if f not in ("step", "fuel_source", "flags")]
+
+
+def test_lockstep_is_deterministic_and_equals_in_process_run(launch, node_cmd, tmp_path):
+    """Two lockstep runs of 300 steps (3 s) give identical EngineState sequences, and both are bit-identical to
+    the in-process core run with the same inputs (success: exact equality of every field, every step)."""
+    a, _ = _run_plant_with_script(launch, node_cmd, tmp_path, "a", ["--fuel"])
+    b, _ = _run_plant_with_script(launch, node_cmd, tmp_path, "b", ["--fuel"])
+    assert [r["step"] for r in a] == list(range(STEPS + 1))
+    assert a == b
+    ref = _in_process()
+    for k, (got, exp) in enumerate(zip(a, ref)):
+        for f in NUMERIC:
+            assert got[f] == exp[f], (k, f, got[f], exp[f])
+        assert got["flags"] & ~L.FLAG_WATCHDOG == exp["flags"]
+    assert all(r["fuel_source"] == "script" for r in a[1:])
+    assert max(r["engine_speed_rpm"] for r in a) > 1200.0   # the schedule really moved the engine
+
+
+def test_watchdog_takes_over_without_injector_and_recovers(launch, node_cmd, tmp_path, ros_env):
+    """With no injector node the plant falls back to open-loop stoichiometric fuel (flag set, source 'watchdog',
+    lambda near 1 once the film settles); when an injector node starts, its commands take over again."""
+    out = tmp_path / "wd.jsonl"
+    plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "wait_for_peers_s:=2.0",
+                            "-p", "watchdog_steps:=5"), name="plant")
+    script = launch([sys.executable, str(NODES / "script_input_node.py"), "--steps", "100000", "--out", str(out)],
+                    name="script")
+    deadline = time.time() + 60
+    while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 400):
+        time.sleep(0.2)
+    rows = _read(out)
+    assert len(rows) >= 400
+    assert all(r["flags"] & L.FLAG_WATCHDOG for r in rows[5:400])
+    assert all(r["fuel_source"] == "watchdog" for r in rows[5:400])
+    assert abs(rows[399]["lambda_cylinder"] - 1.0) < 0.05
+    inj = launch(node_cmd("engine_plant_node", "stoich_injector_node"), name="stoich")
+    deadline = time.time() + 60
+    recovered = None
+    while time.time() < deadline and recovered is None:
+        time.sleep(0.3)
+        rows = _read(out)
+        recovered = next((r for r in rows[400:] if r["fuel_source"] == "stoich_ff"), None)
+    assert recovered is not None, "injector commands never took over"
+    assert not recovered["flags"] & L.FLAG_WATCHDOG
+    assert plant.running() and script.running() and inj.running()
+
+
+def test_malformed_input_is_survived_and_counted(launch, node_cmd, tmp_path):
+    """Every 10th step the script also sends NaN throttle, an unknown load mode, an inf injector command and a
+    500 deg throttle: the plant keeps stepping (all 300 steps), never publishes a non-finite value, clamps the
+    throttle to 90 deg and says so in its log."""
+    rows, plant = _run_plant_with_script(launch, node_cmd, tmp_path, "bad", ["--fuel", "--bad-every", "10"])
+    assert [r["step"] for r in rows] == list(range(STEPS + 1))
+    for r in rows:
+        assert all(math.isfinite(r[f]) for f in NUMERIC)
+    assert any(r["flags"] & L.FLAG_INPUT_CLAMPED for r in rows)
+    log = plant.log_text()
+    assert "rejected throttle command" in log and "rejected load command" in log
+    assert "rejected injector command" in log and "clamped" in log
+
+
+@pytest.mark.slow
+def test_realtime_100hz_for_30s_reports_deadlines(launch, node_cmd, tmp_path):
+    """Real-time mode at 100 Hz for 30 s of wall time with the stoichiometric injector: about 3000 steps run
+    (within 3 %), and the plant reports its deadline statistics."""
+    out = tmp_path / "rt.jsonl"
+    plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "mode:=realtime",
+                            "-p", "duration_s:=30.0", "-p", "wait_for_peers_s:=20.0"), name="plant")
+    launch(node_cmd("engine_plant_node", "stoich_injector_node"), name="stoich")
+    launch([sys.executable, str(NODES / "script_input_node.py"), "--steps", "100000", "--out", str(out)],
+           name="script")
+    assert plant.wait(timeout=90) == 0
+    rows = _read(out)
+    assert 0.97 * 3000 <= rows[-1]["step"] <= 3001
+    log = plant.log_text()
+    assert "missed deadlines" in log and "lateness p99" in log
+    summary = [line for line in log.splitlines() if "finished at step" in line][-1]
+    print(summary)
