@@ -44,8 +44,8 @@ driver:
     source: "thesis section 6.5.1: 850 rpm idle <-> 8.58 deg throttle (also the plant's self-sustaining idle)"}
   launch_speed_rad_s: {value: 130.0, unit: rad/s, source: "~1240 rpm engine speed held while the clutch slips at launch, chosen"}
   clutch_max_torque_nm: {value: 150.0, unit: N m, source: "clutch torque capacity used while slipping, chosen"}
-  engage_torque_nm: {value: 40.0, unit: N m, source: "clutch torque while re-engaging after a gear change, chosen"}
-  shift_open_s: {value: 0.5, unit: s, source: "clutch open time of a gear change before re-engagement, chosen"}
+  engage_torque_nm: {value: 80.0, unit: N m, source: "clutch torque while re-engaging after a gear change, chosen"}
+  shift_open_s: {value: 0.2, unit: s, source: "clutch open time of a gear change before re-engagement, chosen"}
   lock_slip_rad_s: {value: 1.0, unit: rad/s, source: "slip below which the clutch locks, chosen (jump audited)"}
   open_margin_rad_s: {value: 8.0, unit: rad/s,
     source: "clutch opens when the engine would fall below idle + margin (Fig 4.22 case 4)"}

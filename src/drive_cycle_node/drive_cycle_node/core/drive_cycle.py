@@ -303,7 +303,9 @@ class DriveCycleProfile:
         # decisions for [t_k, t_k+1)
         a_cmd, e = self.driver.demanded_accel(time_s, v)
         v_ref, a_ff = self.driver.reference(time_s)
-        demand = self.strategy.select(time_s + dp.preview_s, v_ref, max(self.gear, 1) if self.gear else 0)
+        # band strategies act on the actual vehicle speed (tables 6.6/6.8/6.10 are "vehicle speed" bands; a
+        # target-speed schedule would upshift a lagging vehicle into lugging), the regulation one on time
+        demand = self.strategy.select(time_s + dp.preview_s, v, max(self.gear, 1) if self.gear else 0)
         self._decide_clutch(time_s, omega, demand, a_ff, e, v_ref)
 
         if self.state == LOCKED:

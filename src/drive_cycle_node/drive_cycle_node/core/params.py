@@ -124,8 +124,8 @@ class DriverParams:
     idle_throttle_deg: float = 8.58
     launch_speed_rad_s: float = 130.0
     clutch_max_torque_nm: float = 150.0
-    engage_torque_nm: float = 40.0
-    shift_open_s: float = 0.5
+    engage_torque_nm: float = 80.0
+    shift_open_s: float = 0.2
     lock_slip_rad_s: float = 1.0
     open_margin_rad_s: float = 8.0
 
