@@ -69,7 +69,7 @@ def ece15_plant_run():
     params = plant.load_engine_params()
     p = make_scenario("ece15", engine_inertia_kg_m2=params.crankshaft.i_eff_kg_m2)
     flags = []
-    run_plant(p, params, on_step=lambda k, t, o, c: flags.append((o.flags, c)))
+    run_plant(p, params, on_step=lambda k, t, f, c: flags.append((f, c)))
     return p, flags
 
 

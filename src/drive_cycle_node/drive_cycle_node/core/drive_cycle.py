@@ -25,6 +25,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+import numpy as np
+
 from .commands import InputCommand
 from .cycles import KMH_PER_MPS, DriveCycle
 from .driver import Driver, Pedals
@@ -100,8 +102,17 @@ class RunStats:
 
 
 def _get(obj: Any, name: str) -> Optional[float]:
+    """Field ``name`` of a sensors/outputs object (attribute or dict key), or of a raw plant output row
+    (numpy vector in engine_plant_node.core.layout order, as the in-process harness passes it)."""
     if obj is None:
         return None
+    if isinstance(obj, np.ndarray):
+        try:
+            from engine_plant_node.core import layout as L   # only when handed a raw plant row
+        except ImportError:
+            return None
+        idx = {"omega_rad_s": L.O_OMEGA, "torque_brake_nm": L.O_TBRAKE, "flags": L.O_FLAGS}.get(name)
+        return None if idx is None else float(obj[idx])
     v = getattr(obj, name, None)
     if v is None and isinstance(obj, dict):
         v = obj.get(name)
