@@ -70,6 +70,13 @@ PYINC="$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_paths()["include"])
 if [ ${#missing[@]} -gt 0 ]; then apt_install "${missing[@]}"; fi
 
 # ---------------------------------------------------------------- 1. the venv itself
+# One bootstrap at a time per venv (parallel test runs share it): wait for the other one to finish.
+mkdir -p "$STAMPS"
+exec 9>"$STAMPS/bootstrap.lock"
+if command -v flock >/dev/null 2>&1 && ! flock -n 9; then
+  say "another bootstrap is updating $VENV; waiting for it"
+  flock 9
+fi
 if [ ! -x "$VENV/bin/python" ]; then
   say "creating venv $VENV ($("$PYTHON" -c 'import sys; print(sys.executable)'))"
   "$PYTHON" -m venv "$VENV" || die "python -m venv $VENV failed"
