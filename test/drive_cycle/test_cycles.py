@@ -98,3 +98,15 @@ def test_bad_csv_gives_clear_value_error(tmp_path, body, match):
 def test_unknown_cycle_name():
     with pytest.raises(ValueError, match="unknown cycle"):
         load_cycle("no_such_cycle")
+
+
+def test_shipped_traces_match_recorded_sha256():
+    """The packaged traces are byte-identical to the verified set (SHA-256 list in SOURCES.md)."""
+    import hashlib
+    import re
+    from importlib import resources
+    d = resources.files("drive_cycle_node").joinpath("data", "cycles")
+    listed = dict((f, h) for h, f in re.findall(r"^([0-9a-f]{64})  (\S+\.csv)$", d.joinpath("SOURCES.md").read_text(), re.M))
+    assert len(listed) == 16
+    for f, h in listed.items():
+        assert hashlib.sha256(d.joinpath(f).read_bytes()).hexdigest() == h, f

@@ -159,3 +159,30 @@ def test_ece15_with_real_plant_and_stoich_injector(ros_domain_id, ros_env, launc
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_cmd):
+    """Realtime: without any plant the node publishes from the wall clock at rate_hz (50 Hz here) for the
+    scenario's duration (1 s), ends with cycle_finished and exits 0."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    node = rclpy.create_node("rt_observer", context=ctx)
+    thr, veh = [], []
+    node.create_subscription(msgs.ThrottleCommand, "/plant/throttle_cmd", thr.append, _qos())
+    node.create_subscription(msgs.VehicleState, "/vehicle/state", veh.append, _qos())
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        # give the observer time to be discovered before the 1 s scenario starts
+        proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "mode:=realtime",
+                               "-p", "rate_hz:=50.0", "-p", "scenario:=constant:throttle=12,rpm=1500,duration=3"),
+                      name="drive_cycle_node")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any(v.cycle_finished for v in veh):
+            ex.spin_once(timeout_sec=0.05)
+        assert proc.wait(timeout=15) == 0
+        assert veh and veh[-1].cycle_finished
+        assert len(thr) >= 50 and all(abs(m.throttle_deg - 12.0) < 1e-9 for m in thr)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
