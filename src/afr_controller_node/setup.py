@@ -14,7 +14,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob(package_name + "/config/*.yaml")),
     ],
-    package_data={package_name: ["config/*.yaml", "data/*", "data/**/*"]},
+    package_data={package_name: ["config/*.yaml", "data/*.json", "data/*.npz"]},
     include_package_data=True,
     install_requires=["setuptools"],
     zip_safe=True,
@@ -25,6 +25,9 @@ setup(
     entry_points={
         "console_scripts": [
             'afr_controller_node = afr_controller_node.node:main',
+            'afr_controller_switch = afr_controller_node.switch:main',
+            'afr_controller_tune = afr_controller_node.core.tune:main',
+            'afr_controller_train = afr_controller_node.core.train:main',
         ],
     },
 )

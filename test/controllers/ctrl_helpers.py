@@ -29,7 +29,7 @@ class ToyLambdaPlant:
     ``air_scale`` is the true-air / ECU-estimate mismatch (the error the feedback must remove).
     """
 
-    def __init__(self, air_kg_s: float, air_scale: float, delay_steps: int, afr_stoich: float = 14.7):
+    def __init__(self, air_kg_s: float, air_scale: float, delay_steps: int, afr_stoich: float = 14.68):
         self.air = air_kg_s * air_scale
         self.afr_s = afr_stoich
         self.buf = deque([1.0] * delay_steps, maxlen=delay_steps)

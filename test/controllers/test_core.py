@@ -22,6 +22,7 @@ from afr_controller_node.core import nn
 from ctrl_helpers import FakeSensors, ToyLambdaPlant, with_
 
 DT = 0.01
+FF1 = FeedforwardParams(desired_afr=14.68)  # lambda_d = 1 exactly, for hand arithmetic
 
 
 # ------------------------------------------------------------------------------------------- interface/params
@@ -61,21 +62,21 @@ def test_speed_density_air_estimate_by_hand():
     expected = 2.351e-3 / (120 * 287.0 * 300.0) * (0.961 * 80_000.0 - 4220.0) * 3000.0
     assert port_air_estimate_kg_s(s, p) == pytest.approx(expected, rel=1e-12)
     # Eq 6.6 at lambda_d = 1
-    assert base_fuel_kg_s(expected, 1.0, p) == pytest.approx(expected / 14.7)
+    assert base_fuel_kg_s(expected, 1.0, p) == pytest.approx(expected / 14.68)  # appendix F AFR_s
 
 
 def test_desired_afr_selector_default_and_catalyst_setting():
     s = FakeSensors()
     c = make_controller("pid")
     c.step(s, DT)
-    assert c.info.desired_lambda == pytest.approx(1.0)
+    assert c.info.desired_lambda == pytest.approx(14.7 / 14.68)
     c2 = make_controller("pid", overrides={"feedforward": {"desired_afr": 14.664}})
     c2.step(s, DT)
-    assert c2.info.desired_lambda == pytest.approx(14.664 / 14.7)
+    assert c2.info.desired_lambda == pytest.approx(14.664 / 14.68)
     c3 = make_controller("pid", overrides={"feedforward": {"desired_afr_speed_rpm": [1000, 3000],
                                                           "desired_afr_table": [14.0, 15.0]}})
     c3.step(with_(s, omega_rad_s=2000 * math.pi / 30), DT)
-    assert c3.info.desired_lambda * 14.7 == pytest.approx(14.5)
+    assert c3.info.desired_lambda * 14.68 == pytest.approx(14.5)
 
 
 # ------------------------------------------------------------------------------------------------------- PID
@@ -87,14 +88,14 @@ def test_thesis_gain_mapping_keeps_ti_and_td():
 
 
 def test_pid_at_target_gives_feedforward():
-    c = PidController()
+    c = PidController(feedforward=FF1)
     fuel = c.step(FakeSensors(lambda_sensor=1.0), DT)
     assert fuel == pytest.approx(c.info.feedforward_kg_s)
     assert c.info.correction == 0.0
 
 
 def test_pid_proportional_and_integral_directions():
-    c = PidController(PidParams(kp=0.2, ki_per_s=1.0, kd_s=0.0))
+    c = PidController(PidParams(kp=0.2, ki_per_s=1.0, kd_s=0.0), FF1)
     lean = FakeSensors(lambda_sensor=1.02)
     f1 = c.step(lean, DT)
     ff = c.info.feedforward_kg_s
@@ -107,8 +108,10 @@ def test_pid_proportional_and_integral_directions():
 
 
 def test_pid_removes_air_estimate_error_on_delayed_toy_plant():
-    """10 % more real air than the ECU thinks, 0.2 s sensor delay: lambda must end within 0.5 % of 1."""
-    c = PidController()
+    """10 % more real air than the ECU thinks, 0.2 s sensor delay: lambda must end within 0.5 % of target."""
+    # moderate gains: the toy is a pure delay with unit gain (no wall film), where the bench-tuned Kp > 1 is not
+    # stable; this checks the PID law itself (integral removes the offset), not the tuned numbers
+    c = PidController(PidParams(kp=0.3, ki_per_s=1.0, kd_s=0.0))
     s = FakeSensors()
     ff = c.step(s, DT)
     plant = ToyLambdaPlant(c.info.air_estimate_kg_s, air_scale=1.10, delay_steps=20)
@@ -118,14 +121,15 @@ def test_pid_removes_air_estimate_error_on_delayed_toy_plant():
         fuel = c.step(with_(s, lambda_sensor=lam, time_s=k * DT), DT)
         lam = plant.advance(fuel)
         lams.append(lam)
-    assert abs(np.mean(lams[-100:]) - 1.0) < 0.005
-    assert max(abs(np.array(lams[-300:]) - 1.0)) < 0.005
+    lam_d = c.info.desired_lambda
+    assert abs(np.mean(lams[-100:]) / lam_d - 1.0) < 0.005
+    assert max(abs(np.array(lams[-300:]) / lam_d - 1.0)) < 0.005
     assert c.step(with_(s, lambda_sensor=lam), DT) == pytest.approx(ff * 1.10, rel=0.01)
 
 
 def test_pid_anti_windup_recovers_immediately():
     """After 10 s pinned at the upper trim limit, the first rich sample must already reduce the fuel."""
-    c = PidController(PidParams(kp=0.2, ki_per_s=2.0, kd_s=0.0, u_max=0.2))
+    c = PidController(PidParams(kp=0.2, ki_per_s=2.0, kd_s=0.0, u_max=0.2), FF1)
     s = FakeSensors()
     for _ in range(1000):
         c.step(with_(s, lambda_sensor=1.3), DT)
@@ -136,7 +140,7 @@ def test_pid_anti_windup_recovers_immediately():
 
 
 def test_pid_filtered_derivative_no_kick_and_lowpass():
-    c = PidController(PidParams(kp=0.0, ki_per_s=0.0, kd_s=0.01, derivative_tau_s=0.05))
+    c = PidController(PidParams(kp=0.0, ki_per_s=0.0, kd_s=0.01, derivative_tau_s=0.05), FF1)
     s = FakeSensors()
     c.step(with_(s, lambda_sensor=1.05), DT)
     assert c.info.correction == 0.0  # no derivative kick on the first sample
@@ -222,12 +226,12 @@ def test_vectorised_surface_agrees_with_skfuzzy_control():
 
 
 def test_fuzzy_gains_follow_quantised_error():
-    c = make_controller("fuzzy_pid")
+    c = make_controller("fuzzy_pid", overrides={"feedforward": {"desired_afr": 14.68}})
     p, f = c.params, c.fuzzy
     c.step(FakeSensors(lambda_sensor=1.0), DT)
     assert c.last_gains == pytest.approx((p.kp, p.ki_per_s, p.kd_s), abs=1e-9)
     # a steady AFR error of -1.5/8.6 (quantised -1.5, ec -> 0 after the filter settles): dK = (1.5, 1.5, -1.5)
-    lam = 1.0 - 1.5 / 8.6 / 14.7
+    lam = (14.68 - 1.5 / 8.6) / 14.68  # AFR error -1.5/8.6 below the desired AFR
     for _ in range(200):
         c.step(FakeSensors(lambda_sensor=lam), DT)
     assert c.last_gains == pytest.approx((p.kp + 1.5 * f.scale_kp, p.ki_per_s + 1.5 * f.scale_ki_per_s,

@@ -6,16 +6,18 @@ feedforward:
   ve_slope: {value: 0.961, unit: "-", source: "s_m of Eq 3.16; Hendricks & Sorenson SAE 900616 mean-value coefficient (ECU estimate, not the plant's)"}
   ve_offset_pa: {value: 4220.0, unit: Pa, source: "y_m of Eq 3.16 (0.0422 bar); same source"}
   gas_constant_j_kg_k: {value: 287.0, unit: J/(kg K), source: "dry air"}
-  afr_stoich: {value: 14.7, unit: "-", source: "gasoline stoichiometric AFR assumed by the ECU (thesis 1: optimum 14.7)"}
+  afr_stoich: {value: 14.68, unit: "-", source: "appendix F AFRs = 14.68: the fuel the lambda sensor is calibrated for (lambda_d = AFR_d / AFR_s)"}
   desired_afr: {value: 14.7, unit: "-", source: "thesis 5.2 default; use 14.664 for the catalyst tests (6.6)"}
   desired_afr_speed_rpm: {value: [], unit: rpm, source: "optional AFR_d(N_e) schedule (Fig 5.1); empty = constant"}
   desired_afr_table: {value: [], unit: "-", source: "AFR_d at desired_afr_speed_rpm"}
   fuel_min_kg_s: {value: 0.0, unit: kg/s, source: "injector closed"}
   fuel_max_kg_s: {value: 0.012, unit: kg/s, source: "4 injectors ~3 g/s each; above the 99 kW full-load need"}
 pid:
-  kp: {value: 0.14, unit: "-", source: "thesis P=35.75 mapped (pid.py docstring); replaced by `tune`"}
-  ki_per_s: {value: 0.62, unit: 1/s, source: "thesis I=156.5 mapped; replaced by `tune`"}
-  kd_s: {value: 0.004, unit: s, source: "thesis D=1 mapped; replaced by `tune`"}
+  # thesis P=35.75, I=156.5, D=1 map (pid.py docstring, ff_ref = 5.298 g/s at 50 deg/130 N m) to
+  # Kp=0.0992, Ki=0.4342 1/s, Kd=0.00277 s: settles the step test in 6.2 s and idles 3 % off after 8 s.
+  kp: {value: 1.6790, unit: "-", source: "`tune` (differential evolution, seed 1) on the 5.3.3 step test: settles in 1.43 s"}
+  ki_per_s: {value: 9.6381, unit: 1/s, source: "`tune`, seed 1"}
+  kd_s: {value: 0.06904, unit: s, source: "`tune`, seed 1"}
   derivative_tau_s: {value: 0.05, unit: s, source: "derivative low-pass (thesis 5.3.1 first-order filter), 5 control periods"}
   u_min: {value: -0.35, unit: "-", source: "trim limit: remove at most 35 % of the base fuel"}
   u_max: {value: 0.35, unit: "-", source: "trim limit: add at most 35 % of the base fuel"}

@@ -32,7 +32,7 @@ class FeedforwardParams:
     ve_slope: float = 0.961                    # s_m [-], Hendricks & Sorenson SAE 900616 (Eq 3.16)
     ve_offset_pa: float = 4220.0               # y_m [Pa] (0.0422 bar), same source
     gas_constant_j_kg_k: float = 287.0         # dry air
-    afr_stoich: float = 14.7                   # stoichiometric AFR of gasoline assumed by the ECU
+    afr_stoich: float = 14.68                  # stoichiometric AFR the lambda sensor refers to (appendix F)
     desired_afr: float = 14.7                  # desired AFR (14.664 for the catalyst tests, thesis 6.6)
     desired_afr_speed_rpm: tuple = ()          # optional schedule vs engine speed (Fig 5.1 "AFR_d(N_e)")
     desired_afr_table: tuple = ()              # AFR at those speeds; empty = constant desired_afr

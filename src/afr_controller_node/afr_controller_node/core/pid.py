@@ -57,9 +57,9 @@ def thesis_gains_relative(ff_ref_kg_s: float, afr_stoich: float = 14.7, desired_
 
 @dataclass(frozen=True)
 class PidParams:
-    kp: float = 0.14                 # [-]
-    ki_per_s: float = 0.62           # [1/s]
-    kd_s: float = 0.004              # [s]
+    kp: float = 1.679                # [-]   (tuned, config/controllers.yaml)
+    ki_per_s: float = 9.638          # [1/s]
+    kd_s: float = 0.06904            # [s]
     derivative_tau_s: float = 0.05   # derivative low-pass time constant [s] (5 control periods)
     u_min: float = -0.35             # correction limits [-]: the trim may remove 35 % / add 35 % of the base fuel
     u_max: float = 0.35
