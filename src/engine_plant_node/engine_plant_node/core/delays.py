@@ -22,6 +22,10 @@ def read_delayed(buf, ch, head, steps):
     s = min(max(steps, 0.0), n - 2.0)
     i = int(s)
     f = s - i
-    i0 = (head - i) % n
-    i1 = (head - i - 1) % n
+    i0 = head - i
+    if i0 < 0:
+        i0 += n
+    i1 = i0 - 1
+    if i1 < 0:
+        i1 += n
     return (1.0 - f) * buf[ch, i0] + f * buf[ch, i1]

@@ -22,7 +22,14 @@ RPM_TO_RAD_S = math.pi / 30.0
 @lru_cache(maxsize=32)
 def packed(params: EngineParams) -> np.ndarray:
     """Packed parameter vector (cached; EngineParams is frozen and hashable)."""
+    from .throttle import flow_function, iac_equivalent_area_m2, throttle_area_m2
     v = pack(params)
+    k = params.ambient.kappa
+    v[L.P_PR_CRIT] = (2.0 / (k + 1.0)) ** (k / (k - 1.0))
+    v[L.P_PSI_CH] = flow_function(0.0, k)
+    v[L.P_IDLE_AREA] = throttle_area_m2(params.special.idle_throttle_deg, params.throttle.bore_m,
+                                        params.throttle.shaft_m, params.throttle.theta0_deg)
+    v[L.P_IAC_AREA] = iac_equivalent_area_m2(v)
     v.setflags(write=False)
     return v
 

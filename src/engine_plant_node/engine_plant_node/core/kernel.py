@@ -6,26 +6,27 @@ film and the sensor lag, at a fixed step (1 ms by default). All state is in the 
 """
 import math
 
+import numpy as np
 from numba import njit
 
 from .crankshaft import crank_step
 from .delays import delay_steps, read_delayed
-from .fuel_film import film_step
-from .lambda_sensor import cylinder_lambda, sensor_lag, sensor_reading
+from .fuel_film import film_decay, film_step
+from .lambda_sensor import cylinder_lambda, sensor_decay, sensor_lag, sensor_reading
 from .layout import (B_IAF, B_ISA, B_LAMBDA, B_TFP, B_TIDEAL, FLAG_CHOKED, FLAG_FUEL_CUT, FLAG_IDLE_FLOOR,
                      FLAG_INPUT_CLAMPED, FLAG_REV_LIMIT, FLAG_SENSOR_SATURATED, FLAG_STALL, O_AFRCYL, O_FILM,
                      O_FLAGS, O_FUEL_CMD, O_LAMCYL, O_LAMSENS, O_MAC, O_MDOT_CYL, O_MDOT_INJ, O_MDOT_PORT,
                      O_MDOT_TH, O_OMEGA, O_PMAN, O_SPARK, O_TBRAKE, O_TFRIC, O_THROTTLE, O_TIME, O_TIND, O_TLOAD,
                      P_AFR_S, P_BORE, P_CUT_OFF, P_CUT_ON, P_CUT_THR, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
-                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_I_EFF, P_IDLE_RPM, P_IDLE_THR,
-                     P_J_LIM, P_KAPPA, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_RESTART_RPM, P_REV_HYST,
+                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_I_EFF, P_IAC_AREA, P_IDLE_AREA, P_IDLE_RPM,
+                     P_J_LIM, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_PR_CRIT, P_RESTART_RPM, P_REV_HYST,
                      P_REV_LIM, P_SHAFT, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS, P_THETA0, P_THETA_MAX, P_W_MAX, S_FCUT,
                      S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG, S_OMEGA, S_PMAN,
                      S_REVCUT, S_STALL, S_STEPS, S_TIME, S_WORK, U_CLUTCH, U_FUEL, U_JEXTRA, U_LOAD, U_MODE,
                      U_SPARK, U_SPARK_MBT, U_SPEED_SP, U_THROTTLE)
 from .manifold import RAD_S_TO_RPM, air_charge_kg, manifold_dpdt_pa_s, port_flow_kg_s
 from .special_ops import fuel_cut_latch, iac_feedforward, idle_governor, rev_limit_latch, stall_latch
-from .throttle import iac_equivalent_area_m2, throttle_area_m2, throttle_flow_kg_s
+from .throttle import throttle_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, mbt_deg, spark_influence
 
 P_MAN_MIN_PA = 1000.0
@@ -39,11 +40,12 @@ def _clamp(x, lo, hi):
 
 
 @njit(cache=True)
-def engine_step(X, B, head, U, P, dt_s, O):
+def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
     """Advance one engine (state row X, delay buffer B[channel, sample]) by dt_s; write outputs into O.
 
     ``head`` is the buffer slot that receives this step's samples. Inputs outside their ranges are clamped and
-    flagged (FLAG_INPUT_CLAMPED); NaN/inf are rejected before this kernel by the Python wrappers.
+    flagged (FLAG_INPUT_CLAMPED); NaN/inf are rejected before this kernel by the Python wrappers. The last four
+    arguments are invariants of a kernel call (plate area of the held throttle, exp(-dt/tau) factors).
     """
     flags = 0
     # ---- inputs (clamped to physical ranges) ----
@@ -78,23 +80,20 @@ def engine_step(X, B, head, U, P, dt_s, O):
                                       dt_s)
     iac = iac_trim
     if stalled < 0.5:
-        iac = min(iac + iac_feedforward(throttle_area_m2(theta, P[P_BORE], P[P_SHAFT], P[P_THETA0]),
-                                        throttle_area_m2(P[P_IDLE_THR], P[P_BORE], P[P_SHAFT], P[P_THETA0]),
-                                        iac_equivalent_area_m2(P)), 1.0)
+        iac = min(iac + iac_feedforward(plate_area, P[P_IDLE_AREA], P[P_IAC_AREA]), 1.0)
     mdot_inj = fuel_cmd
     if stalled > 0.5 or fcut > 0.5 or revcut > 0.5:
         mdot_inj = 0.0
 
     # ---- air path: throttle (Eqs 3.1-3.9) -> manifold (3.13) -> port (3.14-3.16) ----
-    mdot_th = throttle_flow_kg_s(theta, p_man, iac, P[P_GOV_FLOW], P)
+    mdot_th = throttle_flow_kg_s(plate_area, p_man, iac, P[P_GOV_FLOW], P)
     mdot_port = port_flow_kg_s(p_man, omega, P)
     m_ac_kg = air_charge_kg(p_man, n_rpm, P)
-    kappa = P[P_KAPPA]
-    if p_man / P[P_P_AMB] <= (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0)):
+    if p_man / P[P_P_AMB] <= P[P_PR_CRIT]:
         flags |= FLAG_CHOKED
 
     # ---- fuel path: X-tau film (Eqs 3.22-3.23) ----
-    film_new, mdot_cyl = film_step(X[S_FILM], mdot_inj, dt_s, P[P_KAPPA_F], P[P_TAU_F])
+    film_new, mdot_cyl = film_step(X[S_FILM], mdot_inj, dt_s, P[P_KAPPA_F], P[P_TAU_F], a_film)
     lam_cyl = cylinder_lambda(mdot_port, mdot_cyl, P[P_AFR_S])
 
     # ---- torque production samples (Eqs 3.33-3.40) into the delay buffers ----
@@ -118,14 +117,14 @@ def engine_step(X, B, head, U, P, dt_s, O):
 
     # ---- crankshaft (Eqs 3.43-3.46) with the dyno / vehicle load ----
     omega_new, t_load = crank_step(omega, t_brake, mode, load, w_sp, j_extra, clutch, P[P_I_EFF],
-                                   P[P_DYNO_TAU], P[P_W_MAX], dt_s)
+                                   a_dyno, P[P_W_MAX], dt_s)
 
     # ---- manifold pressure (Eq 3.13), explicit Euler ----
     p_new = _clamp(p_man + dt_s * manifold_dpdt_pa_s(mdot_th, mdot_port, P), P_MAN_MIN_PA, P[P_P_AMB])
 
     # ---- exhaust lambda sensor, Eq 3.49 ----
     lam_del = read_delayed(B, B_LAMBDA, head, delay_steps(P[P_D_LAM], n_rpm, dmin, dt_s))
-    lag_new = sensor_lag(X[S_LAMLAG], lam_del, P[P_TAU_SENS], dt_s)
+    lag_new = sensor_lag(X[S_LAMLAG], lam_del, a_sens)
     lam_sens = sensor_reading(lag_new, P[P_LAM_MIN], P[P_LAM_MAX])
     if lam_sens != lag_new:
         flags |= FLAG_SENSOR_SATURATED
@@ -185,9 +184,17 @@ def run_batch(X, B, head, U, P, dt_s, n_steps, O):
     The same scalar kernel runs for every row, so a batch gives the same numbers as N single runs.
     """
     n_buf = B.shape[2]
+    n_eng = X.shape[0]
+    a_film = film_decay(dt_s, P[P_TAU_F])
+    a_sens = sensor_decay(dt_s, P[P_TAU_SENS])
+    a_dyno = math.exp(-dt_s / P[P_DYNO_TAU])
+    areas = np.empty(n_eng)
+    for r in range(n_eng):   # the throttle is held over the call: its plate area once per engine
+        areas[r] = throttle_area_m2(_clamp(U[r, U_THROTTLE], 0.0, P[P_THETA_MAX]), P[P_BORE], P[P_SHAFT],
+                                    P[P_THETA0])
     h = head
     for _ in range(n_steps):
         h = (h + 1) % n_buf
-        for r in range(X.shape[0]):
-            engine_step(X[r], B[r], h, U[r], P, dt_s, O[r])
+        for r in range(n_eng):
+            engine_step(X[r], B[r], h, U[r], P, dt_s, O[r], areas[r], a_film, a_sens, a_dyno)
     return h

@@ -16,11 +16,14 @@ def cylinder_lambda(mdot_air_kg_s, mdot_fuel_kg_s, afr_stoich):
 
 
 @njit(cache=True)
-def sensor_lag(lag_state, lam_delayed, tau_s, dt_s):
-    """First-order sensor response (exact for an input held over the step)."""
-    if tau_s <= 0.0:
-        return lam_delayed
-    a = math.exp(-dt_s / tau_s)
+def sensor_decay(dt_s, tau_s):
+    """exp(-dt/tau) of the sensor lag (0 for an ideal sensor); computed once per kernel call."""
+    return 0.0 if tau_s <= 0.0 else math.exp(-dt_s / tau_s)
+
+
+@njit(cache=True)
+def sensor_lag(lag_state, lam_delayed, a):
+    """First-order sensor response, exact for an input held over the step; ``a`` = sensor_decay(dt, tau)."""
     return lag_state * a + lam_delayed * (1.0 - a)
 
 

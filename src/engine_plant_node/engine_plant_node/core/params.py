@@ -324,6 +324,8 @@ _PACK_ORDER = [
     "idle_rpm", "idle_thr", "gov_kp", "gov_ki", "gov_flow", "cut_thr", "cut_on", "cut_off", "rev_lim", "rev_hyst",
     "stall_rpm", "restart_rpm",
     "t_lim", "j_lim",
+    # derived invariants, filled by engine.packed() (kept out of the per-step kernel)
+    "pr_crit", "psi_ch", "idle_area", "iac_area",
 ]
 PIDX = {n: i for i, n in enumerate(_PACK_ORDER)}
 N_PARAMS = len(_PACK_ORDER)
@@ -380,7 +382,8 @@ def pack(p: EngineParams) -> np.ndarray:
         vals[f"i{j + 1}"] = v
     for j, v in enumerate(tq.fp):
         vals[f"fp{j + 1}"] = v
-    out = np.empty(N_PARAMS, dtype=np.float64)
+    out = np.zeros(N_PARAMS, dtype=np.float64)
     for n, i in PIDX.items():
-        out[i] = float(vals[n])
+        if n in vals:
+            out[i] = float(vals[n])
     return out

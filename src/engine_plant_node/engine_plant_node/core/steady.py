@@ -5,7 +5,7 @@ import numpy as np
 
 from . import layout as L
 from .manifold import RAD_S_TO_RPM, air_charge_kg, port_flow_kg_s
-from .throttle import throttle_flow_kg_s
+from .throttle import throttle_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, spark_influence
 
 
@@ -13,8 +13,9 @@ def manifold_equilibrium_pa(P: np.ndarray, omega_rad_s: float, throttle_deg: flo
     """Manifold pressure where throttle + bypass flow equals port flow (bisection; the residual is monotone)."""
     lo = max(P[L.P_Y_M0] / P[L.P_S_M0], 1000.0)
     hi = P[L.P_P_AMB]
+    area = throttle_area_m2(throttle_deg, P[L.P_BORE], P[L.P_SHAFT], P[L.P_THETA0])
     def f(p: float) -> float:
-        return throttle_flow_kg_s(throttle_deg, p, 0.0, 0.0, P) - port_flow_kg_s(p, omega_rad_s, P)
+        return throttle_flow_kg_s(area, p, 0.0, 0.0, P) - port_flow_kg_s(p, omega_rad_s, P)
     if f(hi) >= 0.0:
         return hi
     if f(lo) <= 0.0:

@@ -3,8 +3,8 @@ import math
 
 from numba import njit
 
-from .layout import (P_BORE, P_GOV_FLOW, P_BYP_FLOW, P_BYP_P, P_BYP_T, P_CD, P_KAPPA, P_P_AMB, P_PR_LIN, P_R_AIR, P_SHAFT,
-                     P_T_AMB, P_THETA0, P_T_MAN)
+from .layout import (P_BYP_FLOW, P_BYP_P, P_BYP_T, P_CD, P_GOV_FLOW, P_KAPPA, P_P_AMB, P_PR_LIN, P_PSI_CH,
+                     P_R_AIR, P_T_AMB, P_T_MAN)
 
 
 @njit(cache=True)
@@ -33,8 +33,7 @@ def throttle_area_m2(theta_deg, bore_m, shaft_m, theta0_deg):
 @njit(cache=True)
 def flow_function(pr, kappa):
     """Isentropic flow function Psi(p/p0) of Eq 3.1 [-] (choked branch constant)."""
-    pr_crit = (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0))
-    if pr <= pr_crit:
+    if pr <= (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0)):
         return math.sqrt(kappa) * (2.0 / (kappa + 1.0)) ** ((kappa + 1.0) / (2.0 * (kappa - 1.0)))
     return pr ** (1.0 / kappa) * math.sqrt(2.0 * kappa / (kappa - 1.0) * (1.0 - pr ** ((kappa - 1.0) / kappa)))
 
@@ -72,7 +71,7 @@ def bypass_flow_kg_s(flow_cal_kg_s, p_man_pa, P):
     """
     kappa = P[P_KAPPA]
     p0 = P[P_P_AMB]
-    psi_ch = flow_function(0.0, kappa)
+    psi_ch = P[P_PSI_CH]
     scale = flow_cal_kg_s * math.sqrt(P[P_BYP_T] / P[P_T_AMB]) * p0 / P[P_BYP_P]
     if p_man_pa <= p0:
         return scale * flow_function_reg(p_man_pa / p0, kappa, P[P_PR_LIN]) / psi_ch
@@ -80,12 +79,22 @@ def bypass_flow_kg_s(flow_cal_kg_s, p_man_pa, P):
 
 
 @njit(cache=True)
-def throttle_flow_kg_s(theta_deg, p_man_pa, iac_opening, gov_flow_kg_s, P):
-    """Total air into the manifold: plate (Eq 3.1 through Eq 3.2 area) + bypass (Eq 3.9) [kg/s]."""
-    area = throttle_area_m2(theta_deg, P[P_BORE], P[P_SHAFT], P[P_THETA0])
-    t_up = P[P_T_AMB] if p_man_pa <= P[P_P_AMB] else P[P_T_MAN]
-    plate = orifice_flow_kg_s(area, P[P_CD], P[P_P_AMB], t_up, p_man_pa, P[P_R_AIR], P[P_KAPPA], P[P_PR_LIN])
-    return plate + bypass_flow_kg_s(P[P_BYP_FLOW] + iac_opening * gov_flow_kg_s, p_man_pa, P)
+def throttle_flow_kg_s(plate_area_m2, p_man_pa, iac_opening, gov_flow_kg_s, P):
+    """Total air into the manifold: plate (Eq 3.1 through the Eq 3.2 area) + bypass (Eq 3.9) [kg/s].
+
+    Plate and bypass see the same pressure ratio, so Psi is evaluated once (the hot path of the kernel).
+    """
+    p0 = P[P_P_AMB]
+    reverse = p_man_pa > p0
+    pr = p0 / p_man_pa if reverse else p_man_pa / p0
+    psi = flow_function_reg(pr, P[P_KAPPA], P[P_PR_LIN])
+    p_up = p_man_pa if reverse else p0
+    t_up = P[P_T_MAN] if reverse else P[P_T_AMB]
+    plate = P[P_CD] * plate_area_m2 * p_up / math.sqrt(P[P_R_AIR] * t_up)
+    byp_cal = P[P_BYP_FLOW] + iac_opening * gov_flow_kg_s
+    bypass = byp_cal * math.sqrt(P[P_BYP_T] / P[P_T_AMB]) * p_up / P[P_BYP_P] / P[P_PSI_CH]
+    flow = (plate + bypass) * psi
+    return -flow if reverse else flow
 
 
 @njit(cache=True)
