@@ -114,3 +114,14 @@ def test_plant_nedc_regulation_gears_band_and_audit():
     run_plant(p, params)
     assert p.summary()["band_violations"] == 0
     assert abs(p.audit.relative_residual) < 0.02
+
+
+def test_overspeed_is_recorded_with_its_time():
+    """Fig 4.22 case 1: an engine speed above the 5500 rpm limit is reported with the time it happened
+    (once per excursion), the run itself continues."""
+    from types import SimpleNamespace
+    p = _profile("ece15")
+    w = [89.0] * 100 + [600.0] * 5 + [89.0] * 5 + [600.0] * 3
+    for k, omega in enumerate(w):
+        p.command(k, k * 0.01, None, SimpleNamespace(omega_rad_s=omega, torque_brake_nm=0.0))
+    assert p.summary()["overspeed_events_s"] == pytest.approx([1.00, 1.10])
