@@ -36,7 +36,18 @@ DOMAIN_MIN, DOMAIN_MAX = 1, 101           # Fast DDS port mapping is safe for al
 _LOCK_DIR = Path(os.environ.get("AFR_HIL_DOMAIN_LOCK_DIR", "/tmp/afr_hil_ros_domains"))
 
 
+# Test modules are imported with pytest's importlib mode (set below), so equal basenames in different areas
+# (test/plant/test_node_dds.py, test/controllers/test_node_dds.py) do not clash. That mode does not put a test's
+# directory on sys.path, so the areas' helper modules (ctrl_helpers.py, bagtest_util.py, ...) are made
+# importable here: keep helper module names unique across test/.
+for _area in sorted(p for p in Path(__file__).resolve().parent.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
+    if str(_area) not in sys.path:
+        sys.path.append(str(_area))
+
+
 def pytest_configure(config):
+    if config.getoption("importmode", "prepend") == "prepend":
+        config.option.importmode = "importlib"
     config.addinivalue_line("markers", "slow: slow end-to-end test (real runs, colcon build)")
     config.addinivalue_line("markers", "dds: starts real processes that talk over DDS (unique ROS_DOMAIN_ID)")
 

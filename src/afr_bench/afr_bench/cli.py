@@ -349,6 +349,9 @@ def cmd_topics(args: argparse.Namespace) -> int:
         _spin_for(rclpy, node, args.wait)
         topics = node.get_topic_names_and_types()
         hidden = {"/parameter_events", "/rosout"} if not args.all else set()
+        if not [t for t, _ in topics if t not in hidden]:
+            _err(f"no topics seen within {args.wait:g} s (domain {os.environ.get('ROS_DOMAIN_ID', '0')}, "
+                 f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')})")
         for name, types in sorted(topics):
             if name in hidden:
                 continue
