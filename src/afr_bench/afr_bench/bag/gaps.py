@@ -10,6 +10,7 @@ published before the recorder matched, or lost at the end).
 from __future__ import annotations
 
 import json
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -30,19 +31,22 @@ class StepTracker:
     """Collect step counters per topic; ``report()`` summarises gaps."""
 
     def __init__(self) -> None:
-        self._steps: dict[str, list[int]] = {}
+        self._steps: dict[str, array] = {}  # compact: a whole NEDC is 118 000 steps per topic
         self._counts: dict[str, int] = {}
 
     def add(self, topic: str, step: int | None) -> None:
         self._counts[topic] = self._counts.get(topic, 0) + 1
         if step is not None:
-            self._steps.setdefault(topic, []).append(int(step))
+            a = self._steps.get(topic)
+            if a is None:
+                a = self._steps[topic] = array("Q")
+            a.append(int(step))
 
     def report(self) -> dict:
         topics = {}
         union_lo, union_hi = None, None
         for topic, steps in self._steps.items():
-            a = np.asarray(steps, dtype=np.uint64).astype(np.int64)
+            a = np.frombuffer(steps, dtype=np.uint64).astype(np.int64)
             u = np.unique(a)
             lo, hi = int(u[0]), int(u[-1])
             union_lo = lo if union_lo is None else min(union_lo, lo)

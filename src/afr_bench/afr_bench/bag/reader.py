@@ -122,9 +122,7 @@ def topic_types(bag: str | Path) -> dict[str, str]:
     out = {}
     for p in bag_files(bag):
         s = FileScan(p)
-        for _ in iter_file(p, s):
-            break
-        for _ in iter_file(p, s):  # channels may come later than the first message; full pass is cheap enough
+        for _ in iter_file(p, s):  # a channel may first appear late in the file: one full pass
             pass
         out.update({c.topic: s.schemas[c.schema_id].name for c in s.channels.values() if c.schema_id in s.schemas})
     return out

@@ -72,7 +72,7 @@ class Recorder:
     """The rclpy node part. ``spin()`` until stopped; ``finish()`` closes the bag and returns the gap report."""
 
     def __init__(self, writer: BagWriter, topics: dict[str, str], use_sim_time: bool = False,
-                 node_name: str = "afr_bench_recorder") -> None:
+                 node_name: str = "afr_bench_recorder", queue_depth: int = 10000) -> None:
         import rclpy
         from rclpy.node import Node
         from rclpy.parameter import Parameter
@@ -88,10 +88,13 @@ class Recorder:
         self.received = 0
         for name, typ in topics.items():
             cls = ts.rclpy_class(typ)
-            # Bench contract: reliable keep-last 100; /clock best effort (matches any publisher);
-            # latched topics transient-local so the last status is recorded even if published before us.
+            # Reliable (bench contract); /clock best effort (matches any publisher); latched topics
+            # transient-local so the last status is recorded even if published before us.
+            # Depth: the DDS reader acknowledges a sample when it lands in its history (middleware thread), not
+            # when Python takes it, so a deep reader history absorbs stalls of this process (GC, CPU contention,
+            # chunk compression) -- with the contract's depth 100 a 0.5-1 s stall overwrote unread samples.
             qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=100,
+                history=HistoryPolicy.KEEP_LAST, depth=queue_depth,
                 reliability=ReliabilityPolicy.BEST_EFFORT if name == "/clock" else ReliabilityPolicy.RELIABLE,
                 durability=DurabilityPolicy.TRANSIENT_LOCAL if name in ts.TRANSIENT_LOCAL_TOPICS
                 else DurabilityPolicy.VOLATILE)
@@ -169,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-bag-size", type=int, default=0, help="split files at this size [bytes]")
     ap.add_argument("--duration-s", type=float, default=0.0, help="stop after this wall time [s] (0: until signal)")
     ap.add_argument("--use-sim-time", action="store_true", help="log times from /clock instead of the system clock")
+    ap.add_argument("--queue-depth", type=int, default=10000,
+                    help="subscription history depth per topic (stall buffer; default 10000 = 100 s at 100 Hz)")
     return ap
 
 
@@ -176,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     a = build_parser().parse_args(argv)
     try:
+        if a.queue_depth < 1:
+            raise ValueError(f"--queue-depth: must be >= 1, got {a.queue_depth}")
         topics = parse_topics(a.topics, a.exclude)
         opts = WriterOptions(compression=a.compression, chunk_size_bytes=a.chunk_size,
                              flush_interval_s=a.flush_interval_s, max_duration_s=a.max_bag_duration_s,
@@ -193,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.ALL)
     rec = None
     try:
-        rec = Recorder(writer, topics, use_sim_time=a.use_sim_time)
+        rec = Recorder(writer, topics, use_sim_time=a.use_sim_time, queue_depth=a.queue_depth)
         print(f"[record] recording {len(topics)} topic(s) to {bag_dir}", flush=True)
         rec.spin(a.duration_s)
     finally:

@@ -120,7 +120,8 @@ def reindex(bag_dir: str | Path, compression: str = "zstd", backup: bool = True,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="afr-bench reindex", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="afr-bench reindex", description=(
+        "Restore a crashed bag: repair truncated .mcap files and rebuild metadata.yaml."))
     ap.add_argument("bag", help="bag directory (contains the .mcap files)")
     ap.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd",
                     help="chunk compression for rewritten files (default zstd)")
