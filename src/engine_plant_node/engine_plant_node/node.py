@@ -14,6 +14,7 @@ import rclpy
 import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from afr_hil_msgs.msg import (EcuSensors, EngineState, InjectorCommand, LambdaSensor, LoadCommand,
@@ -119,17 +120,20 @@ class EnginePlantNode(Node):
         self.stats = LoopStats(self.period_s)
         self._warn_t: dict[str, float] = {}
 
-        self.pub_state = self.create_publisher(EngineState, "/engine/state", LOCKSTEP_QOS)
-        self.pub_sensors = self.create_publisher(EcuSensors, "/engine/sensors", LOCKSTEP_QOS)
-        self.pub_lambda = self.create_publisher(LambdaSensor, "/engine/lambda", LOCKSTEP_QOS)
-        self.pub_diag = self.create_publisher(PlantDiagnostics, "/plant/diagnostics", LOCKSTEP_QOS)
-        self.pub_clock = (self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
-                          if Clock is not None and self.mode == "lockstep" else None)
-        self.sub_thr = self.create_subscription(ThrottleCommand, "/plant/throttle_cmd", self._on_throttle,
-                                                LOCKSTEP_QOS)
-        self.sub_load = self.create_subscription(LoadCommand, "/plant/load_cmd", self._on_load, LOCKSTEP_QOS)
-        self.sub_inj = self.create_subscription(InjectorCommand, "/plant/injector_cmd", self._on_injector,
-                                                LOCKSTEP_QOS)
+        # No QoS-event handlers: each one is a waitable the executor re-adds on every spin (measured: a third
+        # of the lockstep step time went into rebuilding the wait set).
+        pub = lambda t, n: self.create_publisher(  # noqa: E731
+            t, n, LOCKSTEP_QOS, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        sub = lambda t, n, cb: self.create_subscription(  # noqa: E731
+            t, n, cb, LOCKSTEP_QOS, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self.pub_state = pub(EngineState, "/engine/state")
+        self.pub_sensors = pub(EcuSensors, "/engine/sensors")
+        self.pub_lambda = pub(LambdaSensor, "/engine/lambda")
+        self.pub_diag = pub(PlantDiagnostics, "/plant/diagnostics")
+        self.pub_clock = pub(Clock, "/clock") if Clock is not None and self.mode == "lockstep" else None
+        self.sub_thr = sub(ThrottleCommand, "/plant/throttle_cmd", self._on_throttle)
+        self.sub_load = sub(LoadCommand, "/plant/load_cmd", self._on_load)
+        self.sub_inj = sub(InjectorCommand, "/plant/injector_cmd", self._on_injector)
         self.get_logger().info(
             f"{self.engine.name}: {self.mode}, {rate:g} Hz control, {dt * 1e3:g} ms physics "
             f"({self.n_phys} steps/period), watchdog {self.watchdog.timeout_steps} steps")
@@ -199,25 +203,15 @@ class EnginePlantNode(Node):
         msg.header.frame_id = "engine"
 
     def _publish_state(self) -> None:
+        """Publish step k: the messages the peers answer first (sensors, state), then lambda and /clock."""
         o = self.sim._batch.O[0]
         flags = int(o[L.O_FLAGS]) | (L.FLAG_WATCHDOG if self.watchdog.active else 0)
-        if self.pub_clock is not None:
-            c = Clock()
-            t = float(o[L.O_TIME])
-            c.clock.sec, c.clock.nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
-            self.pub_clock.publish(c)
         s = EcuSensors()
         self._stamp(s)
         s.step, s.dt_s = self.k, self.period_s
         for key, val in sensors_to_wire(Sensors.from_outputs(o, self.engine)).items():
             setattr(s, key, val)
         self.pub_sensors.publish(s)
-        lam = LambdaSensor()
-        lam.header = s.header
-        lam.step, lam.lambda_value = self.k, s.lambda_sensor
-        lam.afr = s.lambda_sensor * self.engine.fuel.afr_stoich
-        lam.saturated = bool(int(o[L.O_FLAGS]) & L.FLAG_SENSOR_SATURATED)
-        self.pub_lambda.publish(lam)
         st = EngineState()
         st.header = s.header
         st.step = self.k
@@ -226,6 +220,16 @@ class EnginePlantNode(Node):
         st.flags = flags
         st.fuel_source = getattr(self, "source", "initial")
         self.pub_state.publish(st)
+        lam = LambdaSensor()
+        lam.header = s.header
+        lam.step, lam.lambda_value = self.k, s.lambda_sensor
+        lam.afr = s.lambda_sensor * self.engine.fuel.afr_stoich
+        lam.saturated = bool(int(o[L.O_FLAGS]) & L.FLAG_SENSOR_SATURATED)
+        self.pub_lambda.publish(lam)
+        if self.pub_clock is not None:
+            c = Clock()
+            c.clock = s.header.stamp
+            self.pub_clock.publish(c)
         if self.k % self.diag_every == 0:
             self._publish_diagnostics()
 
@@ -267,6 +271,7 @@ class EnginePlantNode(Node):
 
     def run_lockstep(self, executor) -> None:
         self.wait_for_peers(executor)
+        self.t_run = time.monotonic()
         self._publish_state()
         t_pub = time.monotonic()
         t_inputs = None
@@ -300,6 +305,7 @@ class EnginePlantNode(Node):
 
     def run_realtime(self, executor) -> None:
         self.wait_for_peers(executor)
+        self.t_run = time.monotonic()
         self._publish_state()
         next_t = time.monotonic() + self.period_s
         while rclpy.ok() and not self._finished():
@@ -319,8 +325,12 @@ class EnginePlantNode(Node):
 
     def log_summary(self) -> None:
         sm = self.stats.summary()
+        wall = time.monotonic() - getattr(self, "t_run", time.monotonic())
+        sim_t = float(self.sim.x[L.S_TIME])
+        ratio = sim_t / wall if wall > 0 else 0.0
         self.get_logger().info(
-            f"finished at step {self.k} (t = {self.sim.x[L.S_TIME]:.2f} s): rejected {self.rejected}, clamped "
+            f"finished at step {self.k} (t = {sim_t:.2f} s simulated in {wall:.2f} s wall = {ratio:.2f}x real "
+            f"time): rejected {self.rejected}, clamped "
             f"{self.clamped}, watchdog activations {self.watchdog.activations}, missed deadlines "
             f"{sm['missed_deadlines']}, step compute p50 {sm['compute_p50_ms']:.3f} ms p99 "
             f"{sm['compute_p99_ms']:.3f} ms, lateness p99 {sm['lateness_p99_ms']:.3f} ms")
