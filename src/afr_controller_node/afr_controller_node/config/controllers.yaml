@@ -12,6 +12,9 @@ feedforward:
   desired_afr_table: {value: [], unit: "-", source: "AFR_d at desired_afr_speed_rpm"}
   fuel_min_kg_s: {value: 0.0, unit: kg/s, source: "injector closed"}
   fuel_max_kg_s: {value: 0.012, unit: kg/s, source: "4 injectors ~3 g/s each; above the 99 kW full-load need"}
+  film_comp_gain: {value: 0.0, unit: "-", source: "wall-wetting (X-tau inverse) compensation, off as in the thesis's controllers; 1 = full"}
+  film_fraction_est: {value: 0.6, unit: "-", source: "ECU's X: appendix F kc = 0.6 (identified on the 4G64)"}
+  film_tau_est_s: {value: 0.3, unit: s, source: "ECU's tau: appendix F tauf = 0.3 s"}
 pid:
   # thesis P=35.75, I=156.5, D=1 map (pid.py docstring, ff_ref = 5.298 g/s at 50 deg/130 N m) to
   # Kp=0.0992, Ki=0.4342 1/s, Kd=0.00277 s: settles the step test in 6.2 s and idles 3 % off after 8 s.
@@ -24,9 +27,9 @@ pid:
 fuzzy:
   quant_e: {value: 8.6, unit: 1/AFR, source: "thesis 5.5.3: k_e = 3/0.35"}
   quant_ec: {value: 10.0, unit: s/AFR, source: "thesis 5.5.3: k_ec = 3/0.3"}
-  scale_kp: {value: 0.0233, unit: "-", source: "output scale factor (5.5.3, value not published): Kp0/6"}
-  scale_ki_per_s: {value: 0.103, unit: 1/s, source: "output scale factor: Ki0/6"}
-  scale_kd_s: {value: 0.00067, unit: s, source: "output scale factor: Kd0/6"}
+  scale_kp: {value: 0.0017, unit: "-", source: "output scale factor (5.5.3, value not published): `tune --controller fuzzy_pid`, seed 1"}
+  scale_ki_per_s: {value: 0.4563, unit: 1/s, source: "`tune --controller fuzzy_pid`, seed 1"}
+  scale_kd_s: {value: 0.00961, unit: s, source: "`tune --controller fuzzy_pid`, seed 1"}
   ec_filter_tau_s: {value: 0.05, unit: s, source: "low-pass on de/dt (derivative block of Fig 5.20)"}
   surface_step: {value: 0.1, unit: "universe units", source: "grid of the precomputed control surface (5.5.2)"}
 nn:

@@ -38,6 +38,9 @@ class FeedforwardParams:
     desired_afr_table: tuple = ()              # AFR at those speeds; empty = constant desired_afr
     fuel_min_kg_s: float = 0.0                 # injector limits (4 injectors)
     fuel_max_kg_s: float = 0.012               # ~4 x 3 g/s: above the 99 kW full-load need (~8 g/s)
+    film_comp_gain: float = 0.0                # wall-wetting compensation: 1 = full X-tau inverse, 0 = off
+    film_fraction_est: float = 0.6             # ECU's X (fraction of injected fuel that wets the port wall)
+    film_tau_est_s: float = 0.3                # ECU's tau of the film evaporation [s]
 
     def __post_init__(self):
         check_range("feedforward.displacement_m3", self.displacement_m3, 0.0, 0.02, lo_open=True)
@@ -50,6 +53,9 @@ class FeedforwardParams:
         check_range("feedforward.desired_afr", self.desired_afr, 8.0, 30.0)
         check_range("feedforward.fuel_min_kg_s", self.fuel_min_kg_s, 0.0, 1.0)
         check_range("feedforward.fuel_max_kg_s", self.fuel_max_kg_s, self.fuel_min_kg_s, 1.0, lo_open=True)
+        check_range("feedforward.film_comp_gain", self.film_comp_gain, 0.0, 1.0)
+        check_range("feedforward.film_fraction_est", self.film_fraction_est, 0.0, 0.9)
+        check_range("feedforward.film_tau_est_s", self.film_tau_est_s, 0.0, 10.0, lo_open=True)
         speeds = tuple(float(v) for v in self.desired_afr_speed_rpm)
         table = tuple(float(v) for v in self.desired_afr_table)
         if len(speeds) != len(table):
@@ -89,6 +95,79 @@ def port_air_estimate_kg_s(s: CleanSensors, p: FeedforwardParams) -> float:
 def base_fuel_kg_s(air_kg_s: float, desired_lambda: float, p: FeedforwardParams) -> float:
     """Eq 6.6: fuel that gives the desired lambda for this air flow [kg/s]."""
     return air_kg_s / (desired_lambda * p.afr_stoich)
+
+
+class WallFilmCompensator:
+    """Transient fuel (wall-wetting) compensation: the inverse of the X-tau film model (Eqs 3.22-3.23).
+
+    The controllers compute the fuel that should reach the cylinders; a port-injection ECU must inject more when
+    the wall film is building up and less when it evaporates (Aquino 1981; Hendricks & Sorenson 1991). The ECU
+    keeps its own film estimate m_hat, driven only by its *own* injector commands (no plant state):
+
+        m_hat[k+1] = a m_hat[k] + X tau (1 - a) m_inj[k],          a = exp(-dt/tau)   (exact for a held input)
+        cylinder fuel over the step = m_inj - (m_hat[k+1] - m_hat[k]) / dt
+        => m_inj = (F_cyl - m_hat (1 - a)/dt) / (1 - X tau (1 - a)/dt)
+
+    With gain g < 1 the command is blended: m_inj = F_cyl + g (m_inj_full - F_cyl). X and tau are the ECU's
+    calibration (defaults: the identified 4G64 values of appendix F, kc = 0.6, tauf = 0.3 s, which a calibrator
+    would obtain from transient tests on the engine). The thesis's controllers (chapters 5-6) run without it,
+    and so does the shipped configuration (gain 0). It is an option, not a cure: at a tip-out the film alone
+    over-fuels and an injector cannot remove fuel from the wall, so in the 5.3.3 step test it only lifts the
+    in-cylinder minimum from lambda 0.29 to 0.41, and the PID must be re-tuned with it (the loop's
+    high-frequency gain from the command to the cylinder fuel rises from 1 - X = 0.4 to 1).
+    """
+
+    def __init__(self, p: FeedforwardParams):
+        self.p = p
+        self.m_hat_kg = 0.0
+        self.initialised = False
+
+    @property
+    def enabled(self) -> bool:
+        return self.p.film_comp_gain > 0.0
+
+    def _coeffs(self, dt: float) -> tuple[float, float, float]:
+        a = math.exp(-dt / self.p.film_tau_est_s)
+        c = self.p.film_fraction_est * self.p.film_tau_est_s * (1.0 - a) / dt
+        return a, c, (1.0 - a) / dt
+
+    def reset(self) -> None:
+        self.m_hat_kg = 0.0
+        self.initialised = False
+
+    def _init(self, f_cyl: float) -> None:
+        if not self.initialised:  # start at the steady film for the current fuel (no start-up transient)
+            self.m_hat_kg = self.p.film_fraction_est * self.p.film_tau_est_s * max(f_cyl, 0.0)
+            self.initialised = True
+
+    def command(self, f_cyl_kg_s: float, dt: float, limit) -> float:
+        """Injector command for the desired cylinder fuel; advances the film estimate with the command."""
+        if not self.enabled:
+            return limit(f_cyl_kg_s)
+        self._init(f_cyl_kg_s)
+        a, c, e = self._coeffs(dt)
+        full = (f_cyl_kg_s - self.m_hat_kg * e) / (1.0 - c)
+        m_inj = limit(f_cyl_kg_s + self.p.film_comp_gain * (full - f_cyl_kg_s))
+        self.observe(m_inj, dt)
+        return m_inj
+
+    def observe(self, m_inj_kg_s: float, dt: float) -> None:
+        """Advance the film estimate with the injector command actually applied."""
+        if not self.enabled:
+            return
+        self._init(m_inj_kg_s)
+        a, _, _ = self._coeffs(dt)
+        self.m_hat_kg = a * self.m_hat_kg + self.p.film_fraction_est * self.p.film_tau_est_s * (1 - a) * m_inj_kg_s
+
+    def implied_cylinder_fuel(self, m_inj_kg_s: float, dt: float) -> float:
+        """Desired cylinder fuel that ``command`` would have turned into ``m_inj`` (before ``observe``)."""
+        if not self.enabled:
+            return m_inj_kg_s
+        self._init(m_inj_kg_s)
+        a, c, e = self._coeffs(dt)
+        g = self.p.film_comp_gain
+        # m_inj = F + g((F - m e)/(1-c) - F)  =>  F = (m_inj + g m e/(1-c)) / (1 + g (1/(1-c) - 1))
+        return (m_inj_kg_s + g * self.m_hat_kg * e / (1.0 - c)) / (1.0 + g * (1.0 / (1.0 - c) - 1.0))
 
 
 @dataclass

@@ -147,9 +147,9 @@ class SurfaceLookup:
 class FuzzyParams:
     quant_e: float = 8.6          # k_e [1/AFR]: universe units per AFR of error (3/0.35)
     quant_ec: float = 10.0        # k_ec [s/AFR]: universe units per AFR/s of error rate (3/0.3)
-    scale_kp: float = 0.0233      # s_p: Kp change per universe unit [-]   (default Kp0/6: Kp in [0.5, 1.5] Kp0)
-    scale_ki_per_s: float = 0.103 # s_i [1/s]                              (default Ki0/6)
-    scale_kd_s: float = 0.00067   # s_d [s]                                (default Kd0/6)
+    scale_kp: float = 0.0017      # s_p: Kp change per universe unit [-]   (tuned, config/controllers.yaml)
+    scale_ki_per_s: float = 0.4563  # s_i [1/s]
+    scale_kd_s: float = 0.00961   # s_d [s]
     ec_filter_tau_s: float = 0.05 # low-pass on de/dt [s]
     surface_step: float = 0.1     # grid step of the precomputed surface (universe units)
 

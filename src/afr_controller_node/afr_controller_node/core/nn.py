@@ -7,7 +7,8 @@ sigmoid of MATLAB's two-layer feed-forward network of Fig 6.12), one linear outp
     x_n = mapminmax(x)                  (each input scaled to [-1, 1] over the training range, as MATLAB does)
     h   = tanh(W1 x_n + b1)             W1: 9x9, b1: 9
     y_n = w2 . h + b2                   w2: 9, b2: 1
-    y   = unmapminmax(y_n)              relative fuel ratio: fuel = ff (1 + y), ff = Eq 6.6 base fuel
+    y   = unmapminmax(y_n)              relative fuel ratio: cylinder fuel = ff (1 + y), ff = Eq 6.6 base fuel
+                                        (injected through feedforward.WallFilmCompensator when enabled)
 
 m_a is the ECU's speed-density port-air estimate (the thesis's "air-port flow rate"), omega the crank speed
 [rad/s], throttle [deg]. Output scaling: the thesis's network outputs the injected fuel itself; here the target
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .base import Diagnostics, SensorLike, check_dt, clean_sensors
-from .feedforward import Feedforward, FeedforwardParams
+from .feedforward import Feedforward, FeedforwardParams, WallFilmCompensator
 from .params import check_range
 
 FEATURES = ("lambda_desired", "lambda_sensor", "lambda_sensor_prev", "omega_rad_s", "omega_rad_s_prev",
@@ -232,6 +233,27 @@ def adjust_targets(fuel_kg_s: np.ndarray, lambda_d: np.ndarray, lambda_f: np.nda
     return out
 
 
+def features_from_sensors(sensors: list, ff_params: FeedforwardParams) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                              np.ndarray]:
+    """Test 10 input matrix for a recorded run, exactly as ``NnController.features`` builds it step by step.
+
+    Returns (X (N, 9), base fuel ff [kg/s] (N,), desired lambda (N,), port-air estimate [kg/s] (N,)).
+    """
+    from .base import clean_sensors
+
+    ff = Feedforward(ff_params)
+    rows = []
+    for s in sensors:
+        cs = clean_sensors(s)
+        lam_d, air, f = ff.evaluate(cs)
+        rows.append((lam_d, cs.lambda_sensor, cs.omega_rad_s, air, cs.throttle_deg, f))
+    a = np.asarray(rows, dtype=float).reshape(-1, 6)
+    prev = np.vstack([a[:1], a[:-1]])  # (n-1) values; the first sample repeats itself, as the controller does
+    x = np.column_stack([a[:, 0], a[:, 1], prev[:, 1], a[:, 2], prev[:, 2], a[:, 3], prev[:, 3], a[:, 4],
+                         prev[:, 4]])
+    return x, a[:, 5], a[:, 0], a[:, 3]
+
+
 @dataclass(frozen=True)
 class NnParams:
     weights: str = DEFAULT_WEIGHTS    # artefact file (name in afr_controller_node/data, or a path)
@@ -261,6 +283,7 @@ class NnController:
         self.params = params or NnParams()
         self.ff = Feedforward(feedforward or FeedforwardParams())
         self.weights = weights if weights is not None else load_weights(self.params.weights)
+        self.film = WallFilmCompensator(self.ff.params)
         self.reset()
 
     def reset(self) -> None:
@@ -269,6 +292,8 @@ class NnController:
         self.tracking = False
         self.diagnostics = Diagnostics()
         self.last_fuel_kg_s = 0.0
+        if hasattr(self, "film"):
+            self.film.reset()
 
     def features(self, sensors: SensorLike) -> tuple[np.ndarray, float, float]:
         """(Test 10 input vector, base fuel [kg/s], desired lambda) and advance the (n-1) history."""
@@ -292,21 +317,23 @@ class NnController:
             self.offset *= math.exp(-dt / self.params.handover_tau_s)
         else:
             self.offset = 0.0
-        fuel = self.ff.limit(ff * (1.0 + y) * (1.0 + self.offset))
+        fuel = self.film.command(ff * (1.0 + y) * (1.0 + self.offset), dt, self.ff.limit)
         self.tracking = False
         self.last_fuel_kg_s = fuel
         return fuel
 
     def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
-        check_dt(dt_s)
+        dt = check_dt(dt_s)
         x, ff, _ = self.features(sensors)
-        own = ff * (1.0 + self._nn_ratio(x))
+        own = ff * (1.0 + self._nn_ratio(x))  # desired cylinder fuel
         applied = float(applied_fuel_kg_s)
         if not math.isfinite(applied):
             self.diagnostics.note("applied_fuel_kg_s")
             applied = own
+        f_cyl = self.film.implied_cylinder_fuel(applied, dt)
+        self.film.observe(applied, dt)
         # offset that makes the NN's command equal the applied one; it decays once this controller takes over
-        self.offset = applied / own - 1.0 if own > 1e-9 else 0.0
+        self.offset = f_cyl / own - 1.0 if own > 1e-9 else 0.0
         self.offset = min(max(self.offset, -0.5), 0.5)
         self.tracking = True
         self.last_fuel_kg_s = applied

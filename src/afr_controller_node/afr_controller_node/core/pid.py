@@ -7,6 +7,7 @@ Control law (per control step k, period dt_s):
     I[k]   = I[k-1] + Ki e[k] dt                               integral (clamped: anti-windup, below)
     u[k]   = clip(Kp e + I + Kd d, u_min, u_max)                relative fuel correction [-]
     fuel   = clip(ff[k] (1 + u[k]), fuel_min, fuel_max)       ff = speed-density base fuel (feedforward.py)
+             (through the wall-wetting compensation when enabled: feedforward.WallFilmCompensator)
 
 The correction is *relative to the feedforward* (a multiplicative trim, as production ECUs do): the static
 loop gain from u to e is then -1 at every operating point, so one set of gains serves idle and full load.
@@ -35,7 +36,7 @@ import math
 from dataclasses import dataclass, field
 
 from .base import CleanSensors, Diagnostics, SensorLike, check_dt, clean_sensors
-from .feedforward import Feedforward, FeedforwardParams
+from .feedforward import Feedforward, FeedforwardParams, WallFilmCompensator
 from .params import check_range
 
 THESIS_P = 35.75
@@ -141,6 +142,7 @@ class PidController:
         self.params = pid or PidParams()
         self.ff = Feedforward(feedforward or FeedforwardParams())
         self.core = PidCore(self.params.derivative_tau_s, self.params.u_min, self.params.u_max)
+        self.film = WallFilmCompensator(self.ff.params)
         self.diagnostics = Diagnostics()
         self.info = StepInfo()
 
@@ -150,6 +152,7 @@ class PidController:
 
     def reset(self) -> None:
         self.core.reset()
+        self.film.reset()
         self.diagnostics = Diagnostics()
         self.info = StepInfo()
 
@@ -164,10 +167,15 @@ class PidController:
         cs, lam_d, air, ff, e = self._prepare(sensors)
         kp, ki, kd = self.gains(cs, e, dt)
         u = self.core.update(e, dt, kp, ki, kd)
-        fuel = self.ff.limit(ff * (1.0 + u))
-        if ff > 1e-9 and fuel != ff * (1.0 + u):
-            # injector limit reached: no integrator wind-up against it either
-            self.core.saturate_to(fuel / ff - 1.0, e, kp, kd)
+        f_cyl = ff * (1.0 + u)  # fuel wanted in the cylinders
+        if self.film.enabled:
+            # injector command with wall-wetting compensation (a fuel cut at a tip-out is the compensation
+            # working, not a saturation of the PID, so it does not touch the integrator)
+            fuel = self.film.command(f_cyl, dt, self.ff.limit)
+        else:
+            fuel = self.ff.limit(f_cyl)
+            if ff > 1e-9 and fuel != f_cyl:  # injector limit: no integrator wind-up against it either
+                self.core.saturate_to(fuel / ff - 1.0, e, kp, kd)
         self.info = StepInfo(lam_d, air, ff, e, u, fuel)
         return fuel
 
@@ -179,6 +187,8 @@ class PidController:
         if not math.isfinite(applied):
             self.diagnostics.note("applied_fuel_kg_s")
             applied = ff
-        u_applied = applied / ff - 1.0 if ff > 1e-9 else 0.0
+        f_cyl = self.film.implied_cylinder_fuel(applied, dt)
+        self.film.observe(applied, dt)
+        u_applied = f_cyl / ff - 1.0 if ff > 1e-9 else 0.0
         self.core.track(e, dt, u_applied, kp, kd)
         self.info = StepInfo(lam_d, air, ff, e, u_applied, applied)

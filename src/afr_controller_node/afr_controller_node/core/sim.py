@@ -59,7 +59,7 @@ class SwitchingController:
 
 
 def run(controller, profile, duration_s: float | None = None, params=None, control_dt_s: float = 0.01,
-        initial: dict | None = None, want_sensors: bool = True) -> Trace:
+        initial: dict | None = None, want_sensors: bool = True, on_step=None) -> Trace:
     """Run ``controller`` on the plant under ``profile`` (harness.run_closed_loop) and return a ``Trace``."""
     from engine_plant_node.core import Sensors, load_engine_params
     from engine_plant_node.core import layout as L
@@ -67,7 +67,7 @@ def run(controller, profile, duration_s: float | None = None, params=None, contr
 
     params = params if params is not None else load_engine_params()
     r = run_closed_loop(params, profile, controller, control_dt_s=control_dt_s, duration_s=duration_s,
-                        initial=initial)
+                        initial=initial, on_step=on_step)
     o = r.outputs[:-1]  # last row has no command
     sensors = [through_wire(Sensors.from_outputs(row, params)) for row in o] if want_sensors else []
     return Trace(time_s=r.time_s[:-1].copy(), afr=o[:, L.O_AFRCYL].copy(), lambda_cyl=o[:, L.O_LAMCYL].copy(),
