@@ -11,6 +11,7 @@ Success means:
   the recording scaled by --rate, and publishes /clock.
 """
 import json
+import re
 import signal
 import sys
 import time
@@ -35,6 +36,14 @@ def dds_pad(b: bytes) -> bytes:
     multiple of 4 bytes. Recorded bytes (which came over DDS) are already padded, so a replay of a recording
     is byte-identical; only synthetic payloads need this."""
     return b + b"\0" * (-len(b) % 4)
+
+
+def _ours(cdr: bytes) -> bool:
+    """Messages of this test carry frame_id "plant" (guards against a foreign node on the same domain)."""
+    try:
+        return T.decode("afr_hil_msgs/msg/ThrottleCommand", cdr).header.frame_id == "plant"
+    except Exception:
+        return False
 
 
 def recorder_cmd(bag: Path, *args: str):
@@ -220,8 +229,8 @@ def test_player_timed_rate_order_and_clock(launch, ros_env, ros_domain_id, tmp_p
         from rosgraph_msgs.msg import Clock
 
         p.node.create_subscription(ThrottleCommand, "/plant/throttle_cmd",
-                                   lambda d, info: (got.append(bytes(d)),
-                                                    arrivals.append(info["source_timestamp"] * 1e-9)),
+                                   lambda d, info: _ours(d) and (got.append(bytes(d)),
+                                                                 arrivals.append(info["source_timestamp"] * 1e-9)),
                                    p.qos(), raw=True)
         p.node.create_subscription(Clock, "/clock", lambda c: clocks.append(c.clock.sec * 10**9 + c.clock.nanosec),
                                    p.qos(reliable=False))
@@ -233,9 +242,11 @@ def test_player_timed_rate_order_and_clock(launch, ros_env, ros_domain_id, tmp_p
     finally:
         p.close()
     assert got == [dds_pad(b) for b in written["/plant/throttle_cmd"]]
-    # The player's publish times (source timestamps, so delivery jitter does not count): never ahead of the
-    # schedule, so 99 periods of 10 ms at rate 2 span at least 0.495 s (exact timing: test_playback_core.py).
-    assert arrivals[-1] - arrivals[0] >= 0.495 - 1e-3
+    # The player's publish times (source timestamps, so delivery jitter does not count) are never ahead of the
+    # schedule: 99 periods of 10 ms at rate 2 span at least 0.495 s minus how late the first publish was (at
+    # most the max lateness the player reports). Exact timing: test_playback_core.py (virtual clock).
+    late_ms = float(re.search(r"max lateness ([0-9.]+) ms", ply.log_text()).group(1))
+    assert arrivals[-1] - arrivals[0] >= 0.495 - late_ms * 1e-3 - 1e-4
     assert clocks and clocks == sorted(clocks)
     t0 = 1_700_000_000_000_000_000
     assert t0 <= clocks[0] and clocks[-1] <= t0 + 1_000_000_000

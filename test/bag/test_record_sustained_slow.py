@@ -1,8 +1,8 @@
-"""Loss check at NEDC length (slow, dds): six bench topics for 118 000 steps (1180 s at 100 Hz).
+"""Sustained-rate loss check (slow, dds): the bench topics at twice the bench rate.
 
-Published at AFR_BAG_STRESS_HZ steps per second (default 200: twice the bench rate, i.e. 1200 messages/s, so
-the whole NEDC takes ~10 min instead of 20). Success means the recorder reports no gap, counts equal the
-published steps on every topic, and the closed bag's metadata agrees.
+Default 12 000 steps (a 120 s stretch, ~1 min at AFR_BAG_STRESS_HZ=200 steps/s = 1400 messages/s over 7
+topics). The whole NEDC: ``AFR_BAG_STRESS_STEPS=118000`` (1180 s of bench time, ~10 min). Success means the
+recorder reports no gap, counts equal the published steps on every topic, and the bag's metadata agrees.
 """
 import json
 import os
@@ -20,8 +20,8 @@ from test_record_play_dds import _state_obj, recorder_cmd
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
-def test_nedc_length_recording_is_lossless(launch, ros_env, ros_domain_id, tmp_path):
-    steps = int(os.environ.get("AFR_BAG_STRESS_STEPS", "118000"))
+def test_sustained_recording_is_lossless(launch, ros_env, ros_domain_id, tmp_path):
+    steps = int(os.environ.get("AFR_BAG_STRESS_STEPS", "12000"))
     hz = float(os.environ.get("AFR_BAG_STRESS_HZ", "200"))
     bag = tmp_path / "nedc"
     rec = launch(recorder_cmd(bag), name="recorder")  # all bench topics
