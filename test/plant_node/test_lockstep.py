@@ -125,3 +125,25 @@ def test_realtime_100hz_for_30s_reports_deadlines(launch, node_cmd, tmp_path):
     assert "missed deadlines" in log and "lateness p99" in log
     summary = [line for line in log.splitlines() if "finished at step" in line][-1]
     print(summary)
+
+
+@pytest.mark.parametrize("arg,field", [("mode:=bogus", "mode"), ("publish_rate_hz:=333.0", "publish_rate_hz"),
+                                       ("watchdog_steps:=0", "watchdog_steps"),
+                                       ("engine_file:=/nonexistent.yaml", "engine_file")])
+def test_invalid_parameter_is_rejected_clearly(launch, node_cmd, arg, field):
+    """A bad parameter stops the node at start-up with exit code 2 and a message naming the parameter."""
+    p = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", arg), name="plant")
+    assert p.wait(timeout=60) == 2
+    assert f"invalid parameter: {field}" in p.log_text()
+
+
+def test_params_file_is_accepted(launch, node_cmd, tmp_path):
+    """The shipped params file loads (real time without peers: the node runs on its own and ends after
+    duration_s with 50 steps)."""
+    from importlib import resources
+    pf = resources.files("engine_plant_node").joinpath("config/plant_node.yaml")
+    p = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "--params-file", str(pf),
+                        "-p", "mode:=realtime", "-p", "wait_for_peers_s:=0.5", "-p", "duration_s:=0.5"),
+               name="plant")
+    assert p.wait(timeout=60) == 0
+    assert "finished at step 50" in p.log_text()

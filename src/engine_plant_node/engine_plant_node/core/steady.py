@@ -5,17 +5,24 @@ import numpy as np
 
 from . import layout as L
 from .manifold import RAD_S_TO_RPM, air_charge_kg, port_flow_kg_s
+from .special_ops import iac_feedforward
 from .throttle import throttle_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, spark_influence
 
 
 def manifold_equilibrium_pa(P: np.ndarray, omega_rad_s: float, throttle_deg: float) -> float:
-    """Manifold pressure where throttle + bypass flow equals port flow (bisection; the residual is monotone)."""
+    """Manifold pressure where throttle + bypass flow equals port flow (bisection; the residual is monotone).
+
+    Includes the IAC dashpot below the idle throttle position (as the kernel does); the idle-floor trim is zero
+    in a steady state above the floor.
+    """
     lo = max(P[L.P_Y_M0] / P[L.P_S_M0], 1000.0)
     hi = P[L.P_P_AMB]
     area = throttle_area_m2(throttle_deg, P[L.P_BORE], P[L.P_SHAFT], P[L.P_THETA0])
+    iac = iac_feedforward(area, P[L.P_IDLE_AREA], P[L.P_IAC_AREA])
+
     def f(p: float) -> float:
-        return throttle_flow_kg_s(area, p, 0.0, 0.0, P) - port_flow_kg_s(p, omega_rad_s, P)
+        return throttle_flow_kg_s(area, p, iac, P[L.P_GOV_FLOW], P) - port_flow_kg_s(p, omega_rad_s, P)
     if f(hi) >= 0.0:
         return hi
     if f(lo) <= 0.0:
