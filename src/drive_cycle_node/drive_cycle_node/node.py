@@ -23,6 +23,8 @@ import sys
 from types import SimpleNamespace
 
 import rclpy
+import rclpy.executors
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -65,10 +67,14 @@ class DriveCycleNode(Node):
                                      gear_strategy=gp("gear_strategy") or None, control_dt_s=self.dt_s)
         self.is_cycle = isinstance(self.profile, DriveCycleProfile)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
-        self.pub_throttle = self.create_publisher(ThrottleCommand, "/plant/throttle_cmd", qos)
-        self.pub_load = self.create_publisher(LoadCommand, "/plant/load_cmd", qos)
-        self.pub_vehicle = self.create_publisher(VehicleState, "/vehicle/state", qos)
-        self.sub_state = self.create_subscription(EngineState, "/engine/state", self._on_state, qos)
+        # no QoS-event waitables: the executor re-adds each one on every spin (lockstep latency)
+        pev = PublisherEventCallbacks(use_default_callbacks=False)
+        self.pub_throttle = self.create_publisher(ThrottleCommand, "/plant/throttle_cmd", qos, event_callbacks=pev)
+        self.pub_load = self.create_publisher(LoadCommand, "/plant/load_cmd", qos, event_callbacks=pev)
+        self.pub_vehicle = self.create_publisher(VehicleState, "/vehicle/state", qos, event_callbacks=pev)
+        self.sub_state = self.create_subscription(
+            EngineState, "/engine/state", self._on_state, qos,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.latest: EngineState | None = None
         self.last_step: int | None = None
         self.last_cmd: InputCommand | None = None
@@ -169,13 +175,15 @@ def main(args=None) -> int:
     rc = 0
     try:
         node = DriveCycleNode()
+        executor = rclpy.executors.SingleThreadedExecutor()   # one executor: rclpy.spin_once(node) re-adds the
+        executor.add_node(node)                               # node on every call (measured: ~0.5 ms a step)
         while rclpy.ok() and not (node.done and node.exit_on_finish):
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         if node.done:
             # let the reliable final messages go out before the participant disappears
             for _ in range(5):
-                rclpy.spin_once(node, timeout_sec=0.05)
-    except KeyboardInterrupt:
+                executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         rc = 0
     except ValueError as exc:
         print(f"drive_cycle_node: {exc}", file=sys.stderr)

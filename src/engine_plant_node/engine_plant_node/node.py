@@ -10,6 +10,7 @@ import math
 import sys
 import time
 
+import numpy as np
 import rclpy
 import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
@@ -118,6 +119,8 @@ class EnginePlantNode(Node):
         self.rejected = 0
         self.clamped = 0
         self.stats = LoopStats(self.period_s)
+        self.t_pub = time.monotonic()          # when step k was published (lockstep answer latency)
+        self.answer_ms = {"throttle": [], "load": [], "injector": []}
         self._warn_t: dict[str, float] = {}
 
         # No QoS-event handlers: each one is a waitable the executor re-adds on every spin (measured: a third
@@ -155,6 +158,7 @@ class EnginePlantNode(Node):
         self.throttle_deg = msg.throttle_deg
         if msg.step >= self.k:
             self.step_throttle[msg.step] = msg.throttle_deg
+            self._answered("throttle", msg.step)
 
     def _on_load(self, msg: LoadCommand) -> None:
         mode = LOAD_MODE_NAMES.get(msg.mode)
@@ -168,6 +172,7 @@ class EnginePlantNode(Node):
         self.load = load
         if msg.step >= self.k:
             self.step_load[msg.step] = load
+            self._answered("load", msg.step)
 
     def _on_injector(self, msg: InjectorCommand) -> None:
         if not math.isfinite(msg.fuel_mass_flow_g_s):
@@ -176,6 +181,12 @@ class EnginePlantNode(Node):
         self.fuel_new = cmd
         if msg.step >= self.k:
             self.step_fuel[msg.step] = cmd
+            self._answered("injector", msg.step)
+
+    def _answered(self, what: str, step: int) -> None:
+        lst = self.answer_ms[what]
+        if step == self.k and len(lst) < 1_000_000:
+            lst.append((time.monotonic() - self.t_pub) * 1e3)
 
     # ---------------------------------------------------------------- stepping
     def _advance(self, throttle_deg: float, load: dict, fuel: tuple[float, str] | None) -> None:
@@ -232,6 +243,7 @@ class EnginePlantNode(Node):
             self.pub_clock.publish(c)
         if self.k % self.diag_every == 0:
             self._publish_diagnostics()
+        self.t_pub = time.monotonic()
 
     def _publish_diagnostics(self) -> None:
         d = PlantDiagnostics()
@@ -334,6 +346,10 @@ class EnginePlantNode(Node):
             f"{self.clamped}, watchdog activations {self.watchdog.activations}, missed deadlines "
             f"{sm['missed_deadlines']}, step compute p50 {sm['compute_p50_ms']:.3f} ms p99 "
             f"{sm['compute_p99_ms']:.3f} ms, lateness p99 {sm['lateness_p99_ms']:.3f} ms")
+        if self.mode == "lockstep":
+            lat = ", ".join(f"{w} {np.percentile(v, 50):.2f}/{np.percentile(v, 99):.2f}"
+                            for w, v in self.answer_ms.items() if v)
+            self.get_logger().info(f"answer latency after publishing a step, p50/p99 [ms]: {lat or 'none'}")
         if rclpy.ok():
             self._publish_diagnostics()
 
