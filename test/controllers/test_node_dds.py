@@ -1,17 +1,21 @@
 """Controller nodes over real DDS: lifecycle, live hand-over between processes, death and restart.
 
-Success means: in lockstep every plant step gets exactly one injector command (never two sources for a step,
-none missing while a controller is active); the switch takes effect from one step to the next; the command
-changes by < 1 % at the switch; after the active node is killed the (test) plant's watchdog covers the missing
-steps and a restarted node can be switched in and drives the plant again.
+Success means:
+* lockstep (a test plant that waits for each step's command): every step gets exactly one injector command
+  (never two sources for a step, none missing while a controller is active); the hand-over takes effect from
+  one step to the next; the command changes by < 1 % at the switch; after the active node is killed the
+  plant-side watchdog covers the missing steps and a restarted node can be switched in and drives again;
+* real time (the bench's engine_plant_node at 100 Hz wall clock): the switch leaves no step with two
+  commands and none without, and the command changes by < 1 %.
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections import defaultdict
 
 import pytest
 
@@ -20,105 +24,159 @@ rclpy = pytest.importorskip("rclpy")
 
 pytestmark = pytest.mark.dds
 
-DOMAIN = os.environ.get("AFR_CTRL_TEST_DOMAIN", "43")
-LOG_DIR = os.environ.get("AFR_CTRL_TEST_LOGS", "/tmp")
-
 
 @pytest.fixture
-def ros_env(monkeypatch):
-    # test/conftest.py provides a per-test domain once it exists; until then our range is 40-49
-    monkeypatch.setenv("ROS_DOMAIN_ID", os.environ.get("ROS_DOMAIN_ID_TEST", DOMAIN))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+def rclpy_ctx(ros_env, monkeypatch):
+    """rclpy in this process on the test's exclusive domain (conftest ros_env)."""
+    for k, v in ros_env.items():
+        if k.startswith(("ROS_", "RMW_", "FASTRTPS_")):
+            monkeypatch.setenv(k, v)
     rclpy.init(args=[])
-    procs: list[subprocess.Popen] = []
-    yield procs
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    yield
     rclpy.shutdown()
 
 
-def start_node(procs, name: str, kind: str, autostart: str) -> subprocess.Popen:
-    log = open(os.path.join(LOG_DIR, f"{name}.log"), "w")
-    p = subprocess.Popen([sys.executable, "-m", "afr_controller_node.node", "--ros-args", "-r", f"__node:={name}",
-                          "-p", f"controller:={kind}", "-p", f"autostart:={autostart}"],
-                         stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
-    procs.append(p)
-    return p
+def controller_cmd(name: str, kind: str, autostart: str, *params: str) -> list[str]:
+    args = [sys.executable, "-m", "afr_controller_node.node", "--ros-args", "-r", f"__node:={name}",
+            "-p", f"controller:={kind}", "-p", f"autostart:={autostart}"]
+    for p in params:
+        args += ["-p", p]
+    return args
 
 
-def switch(target: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "afr_controller_node.switch", target, "--timeout", "15"],
-                          capture_output=True, text=True, env=os.environ.copy(), timeout=60)
+def switch_cmd(target: str, timeout_s: float = 20.0) -> list[str]:
+    return [sys.executable, "-m", "afr_controller_node.switch", target, "--timeout", str(timeout_s)]
 
 
-def run_steps(plant, n: int) -> None:
-    for _ in range(n):
-        plant.step()
+def _nn_available() -> bool:
+    try:
+        from afr_controller_node.core import load_weights
+        load_weights()
+        return True
+    except (OSError, ValueError):
+        return False
+
+
+SECOND = "nn" if _nn_available() else "fuzzy_pid"
 
 
 def sources(plant, k):
     return [c[0] for c in plant.cmds.get(k, [])]
 
 
-def test_live_switch_and_restart(ros_env):
+def test_lockstep_live_switch_death_and_restart(rclpy_ctx, launch, ros_env):
     from drive_cycle_node.core.profiles import constant_profile
     from lockstep_plant import LockstepPlant
 
-    procs = ros_env
-    start_node(procs, "pid_ctrl", "pid", "activate")
-    start_node(procs, "fz_ctrl", "fuzzy_pid", "configure")
-    plant = LockstepPlant(constant_profile(25.0, 80.0, duration_s=1e6), {"speed_rpm": 2500.0,
-                                                                         "throttle_deg": 25.0})
+    launch(controller_cmd("pid_ctrl", "pid", "activate"), name="pid_ctrl")
+    second = launch(controller_cmd("b_ctrl", SECOND, "configure"), name="b_ctrl")
+    plant = LockstepPlant(constant_profile(25.0, 80.0, duration_s=1e6),
+                          {"speed_rpm": 2200.0, "throttle_deg": 25.0})
     try:
         assert plant.wait_subscribers(2), "controller nodes did not subscribe to /engine/sensors"
         time.sleep(1.5)  # pid activates after its 1 s discovery wait
-        run_steps(plant, 200)
+        for _ in range(200):
+            plant.step()
         assert not plant.missing, f"missing commands before the switch: {plant.missing[:5]}"
         assert {s for k in range(50, 200) for s in sources(plant, k)} == {"/pid_ctrl"}
 
-        # --- live switch while the plant keeps stepping (the CLI runs concurrently, as an operator would)
-        cli = subprocess.Popen([sys.executable, "-m", "afr_controller_node.switch", "fuzzy_pid", "--timeout", "20"],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
-        t_end = time.monotonic() + 30
+        # live switch while the plant keeps stepping (the CLI runs concurrently, as an operator would)
+        cli = subprocess.Popen(switch_cmd(SECOND), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               env=ros_env)
+        t_end = time.monotonic() + 40
         while cli.poll() is None and time.monotonic() < t_end:
             plant.step()
         out = cli.communicate(timeout=5)[0]
         assert cli.returncode == 0, out
-        run_steps(plant, 100)
+        for _ in range(100):
+            plant.step()
         plant.settle_duplicates()
-        steps = range(0, plant.k)
+        steps = range(plant.k)
         multi = [k for k in steps if len(plant.cmds.get(k, [])) > 1]
         assert not multi, f"steps with two commands: {multi[:5]} {[plant.cmds[k] for k in multi[:2]]}"
-        assert not [k for k in steps if k >= 150 and k not in plant.cmds], "a step without command"
-        first_fz = min(k for k in steps if sources(plant, k) == ["/fz_ctrl"])
-        assert all(sources(plant, k) == ["/pid_ctrl"] for k in range(150, first_fz))
-        assert all(sources(plant, k) == ["/fz_ctrl"] for k in range(first_fz, plant.k))
-        jump = plant.applied[first_fz] / plant.applied[first_fz - 1] - 1
-        assert abs(jump) < 0.01, f"command jumped {100 * jump:.2f} % at the switch (step {first_fz})"
+        assert not [k for k in steps if k >= 150 and k not in plant.cmds], "a step without a command"
+        first_b = min(k for k in steps if sources(plant, k) == ["/b_ctrl"])
+        assert all(sources(plant, k) == ["/pid_ctrl"] for k in range(150, first_b))
+        assert all(sources(plant, k) == ["/b_ctrl"] for k in range(first_b, plant.k))
+        jump = plant.applied[first_b] / plant.applied[first_b - 1] - 1
+        assert abs(jump) < 0.01, f"command jumped {100 * jump:.2f} % at the switch (step {first_b})"
+        print(f"switched to {SECOND} at step {first_b}: command change {100 * jump:+.3f} %; {out.strip()}")
 
-        # --- the active node dies: the plant's watchdog covers; a restarted node is switched in
-        fz = procs[1]
-        fz.send_signal(signal.SIGKILL)
-        fz.wait(timeout=5)
+        # the active node dies: the (test) plant's watchdog covers; a restarted node is switched in
+        second.signal(signal.SIGKILL)
+        second.wait(timeout=5)
         plant.timeout_s = 0.2
-        run_steps(plant, 5)
+        for _ in range(5):
+            plant.step()
         assert len(plant.missing) >= 5
-        start_node(procs, "fz_ctrl2", "fuzzy_pid", "configure")
+        launch(controller_cmd("b_ctrl2", SECOND, "configure"), name="b_ctrl2")
         time.sleep(2.0)
-        run_steps(plant, 3)
-        r = switch("/fz_ctrl2")
+        for _ in range(3):
+            plant.step()
+        r = subprocess.run(switch_cmd("/b_ctrl2"), capture_output=True, text=True, env=ros_env, timeout=60)
         assert r.returncode == 0, r.stdout + r.stderr
         plant.timeout_s = 2.0
         k0 = plant.k
-        run_steps(plant, 50)
-        assert {s for k in range(k0 + 2, plant.k) for s in sources(plant, k)} == {"/fz_ctrl2"}
+        for _ in range(50):
+            plant.step()
+        assert {s for k in range(k0 + 2, plant.k) for s in sources(plant, k)} == {"/b_ctrl2"}
         assert not [k for k in range(k0 + 2, plant.k) if k in plant.missing]
     finally:
         plant.close()
+
+
+@pytest.mark.slow
+def test_realtime_switch_with_bench_plant(rclpy_ctx, launch, node_cmd, ros_env, tmp_path):
+    """engine_plant_node in real-time mode (100 Hz) + scripted throttle/load + PID node; switch to the second
+    controller while running and check the injector commands seen on the wire."""
+    from pathlib import Path
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from afr_hil_msgs.msg import InjectorCommand
+    from afr_controller_node.node import LOCKSTEP_QOS
+
+    script = Path(__file__).resolve().parent.parent / "plant_node" / "nodes" / "script_input_node.py"
+    if not script.exists():
+        pytest.skip("plant test input node not available")
+    rec = Node("test_injector_recorder")
+    cmds: dict[int, list] = defaultdict(list)
+    rec.create_subscription(InjectorCommand, "/plant/injector_cmd",
+                            lambda m: cmds[int(m.step)].append((m.header.frame_id, m.fuel_mass_flow_g_s)),
+                            LOCKSTEP_QOS)
+    ex = SingleThreadedExecutor()
+    ex.add_node(rec)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        launch(controller_cmd("pid_ctrl", "pid", "activate"), name="pid_ctrl")
+        launch(controller_cmd("b_ctrl", SECOND, "configure"), name="b_ctrl")
+        time.sleep(3.0)
+        plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "mode:=realtime",
+                                "-p", "duration_s:=12.0", "-p", "wait_for_peers_s:=20.0",
+                                "-p", "initial_speed_rpm:=1500.0", "-p", "initial_throttle_deg:=15.0"),
+                       name="plant")
+        launch([sys.executable, str(script), "--steps", "100000", "--out", str(tmp_path / "rt.jsonl")],
+               name="script")
+        t0 = time.monotonic()
+        while not cmds and time.monotonic() - t0 < 30:
+            time.sleep(0.1)
+        time.sleep(4.0)
+        r = subprocess.run(switch_cmd(SECOND), capture_output=True, text=True, env=ros_env, timeout=60)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert plant.wait(timeout=60) == 0
+        time.sleep(0.5)
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        rec.destroy_node()
+    steps = sorted(cmds)
+    multi = [k for k in steps if len(cmds[k]) > 1]
+    assert not multi, f"steps with two commands: {multi[:5]}"
+    b_steps = [k for k in steps if cmds[k][0][0] == "/b_ctrl"]
+    assert b_steps, "the second controller never answered"
+    first_b = b_steps[0]
+    window = range(first_b - 50, first_b + 50)
+    assert not [k for k in window if k not in cmds], "a step without a command around the switch"
+    jump = cmds[first_b][0][1] / cmds[first_b - 1][0][1] - 1
+    assert abs(jump) < 0.01, f"command jumped {100 * jump:.2f} % at the real-time switch"

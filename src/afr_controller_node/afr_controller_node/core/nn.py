@@ -205,7 +205,7 @@ def train_lm(x: np.ndarray, y: np.ndarray, seed: int, max_nfev: int = 200, init:
 
 
 def adjust_targets(fuel_kg_s: np.ndarray, lambda_d: np.ndarray, lambda_f: np.ndarray, air_kg_s: np.ndarray,
-                   afr_stoich: float, lookahead_steps: int = 1, gain: float = 1.0) -> np.ndarray:
+                   afr_stoich: float, lookahead_steps=1, gain: float = 1.0) -> np.ndarray:
     """Adjustment strategy, Eqs 6.5-6.8: corrected fuel I_F from the applied fuel I_t and the lambda that followed.
 
         I_F(k) = I_t(k) - f   if lambda_D(k+L) > lambda_F(k+L)    (rich afterwards: too much fuel at k)
@@ -214,23 +214,34 @@ def adjust_targets(fuel_kg_s: np.ndarray, lambda_d: np.ndarray, lambda_f: np.nda
         f = gain * m_a(k) / (lambda_D(k)^2 AFR_s) * |lambda_F(k+L-1) - lambda_D(k+L-1)|      (Eq 6.7/6.8)
 
     With L = 1 and gain = 1 this is Eq 6.8 exactly (its N_e factor converts the thesis's per-revolution air
-    charge to a flow; m_a here is already a flow [kg/s]). The last L samples are left unchanged.
+    charge to a flow; m_a here is already a flow [kg/s]). ``lookahead_steps`` may also be an array (one L per
+    sample, e.g. the Eq 3.49 sensor delay at that speed, see ``sensor_delay_steps``). Samples whose k+L falls
+    beyond the record are left unchanged.
     """
     it = np.asarray(fuel_kg_s, dtype=float)
     lam_d = np.asarray(lambda_d, dtype=float)
     lam_f = np.asarray(lambda_f, dtype=float)
     ma = np.asarray(air_kg_s, dtype=float)
-    n, L = it.size, int(lookahead_steps)
-    if L < 1:
+    n = it.size
+    L = np.broadcast_to(np.asarray(lookahead_steps, dtype=int), (n,))
+    if np.any(L < 1):
         raise ValueError("lookahead_steps: must be >= 1")
-    out = it.copy()
-    if n <= L:
-        return out
-    sign = np.sign(lam_f[L:] - lam_d[L:])                     # + : lean afterwards -> add fuel
-    mag = np.abs(lam_f[L - 1:n - 1] - lam_d[L - 1:n - 1])
-    f = gain * ma[:n - L] / (lam_d[:n - L] ** 2 * afr_stoich) * mag
-    out[:n - L] = it[:n - L] + sign * f
-    return out
+    k = np.arange(n)
+    j = k + L
+    valid = j < n
+    jv, jm = np.minimum(j, n - 1), np.minimum(j - 1, n - 1)
+    sign = np.sign(lam_f[jv] - lam_d[jv])                     # + : lean afterwards -> add fuel
+    mag = np.abs(lam_f[jm] - lam_d[jm])
+    f = gain * ma / (lam_d ** 2 * afr_stoich) * mag
+    return np.where(valid, it + sign * f, it)
+
+
+def sensor_delay_steps(omega_rad_s: np.ndarray, dt_s: float = 0.01, cycle_deg: float = 720.0,
+                       sensor_s: float = 0.1) -> np.ndarray:
+    """Eq 3.49 fuel-to-sensor delay in control steps: (intake + combustion + exhaust) crank angle / (6 N) plus
+    the sensor response time; N from the crank speed. Used as the "predictive" look-ahead of the adjustment."""
+    rpm = np.maximum(np.asarray(omega_rad_s, dtype=float) * 30.0 / math.pi, 300.0)
+    return np.maximum(np.rint((cycle_deg / (6.0 * rpm) + sensor_s) / dt_s).astype(int), 1)
 
 
 def features_from_sensors(sensors: list, ff_params: FeedforwardParams) -> tuple[np.ndarray, np.ndarray, np.ndarray,

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from . import load_params, make_controller, sim
-from .nn import (FEATURES, NnController, NnParams, adjust_targets, features_from_sensors, train_lm)
+from .nn import (FEATURES, NnController, NnParams, adjust_targets, features_from_sensors, sensor_delay_steps,
+                 train_lm)
 
 
 def _bar(total: int, desc: str, enabled: bool):
@@ -168,7 +169,7 @@ def _subsample(n: int, max_samples: int, rng) -> np.ndarray:
 
 
 def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000.0, max_samples: int = 20000,
-          max_nfev: int = 100, max_tests: int = 8, lookahead_steps: int = 1, gain: float = 1.0,
+          max_nfev: int = 100, max_tests: int = 8, lookahead="thesis", gain: float = 1.0,
           out_path: str | None = None, progress: bool = True, log=sys.stdout) -> dict:
     t_start = time.time()
     p = load_params()
@@ -236,9 +237,13 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
         xe, ffe, lde, aire = features_from_sensors(run["sensors"], ffp)
         fuel_adj = np.empty_like(run["fuel_kg_s"])
         starts = list(run["chunk_starts"]) + [len(fuel_adj)]
+        if lookahead == "delay":
+            L = sensor_delay_steps(xe[:, FEATURES.index("omega_rad_s")])
+        else:
+            L = np.ones(len(fuel_adj), dtype=int) * int(1 if lookahead == "thesis" else lookahead)
         for a_, b_ in zip(starts[:-1], starts[1:]):  # Eq 6.8 within each chunk (k+L must be the same run)
             fuel_adj[a_:b_] = adjust_targets(run["fuel_kg_s"][a_:b_], lde[a_:b_], run["lambda_sensor"][a_:b_],
-                                             aire[a_:b_], afr_s, lookahead_steps, gain)
+                                             aire[a_:b_], afr_s, L[a_:b_], gain)
         oke = ffe > 1e-6
         ye = np.where(oke, fuel_adj / np.where(oke, ffe, 1.0) - 1.0, 0.0)
         idx = _subsample(int(oke.sum()), max_samples, rng)
@@ -260,7 +265,7 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
                                           "at_850_rpm": tmap.torque_nm[0].round(2).tolist(),
                                           "at_5500_rpm": tmap.torque_nm[1].round(2).tolist()}},
         "training": {"algorithm": "scipy.optimize.least_squares(method='lm')", "max_nfev": max_nfev,
-                     "adjustment": {"equation": "6.8", "lookahead_steps": lookahead_steps, "gain": gain}},
+                     "adjustment": {"equation": "6.8", "lookahead": lookahead, "gain": gain}},
         "features": list(FEATURES), "metrics_per_test": table,
         "pid_gains": {"kp": p["pid"].kp, "ki_per_s": p["pid"].ki_per_s, "kd_s": p["pid"].kd_s},
         "wall_s": round(time.time() - t_start, 1), "simulated_s": pid_seconds + eval_seconds * (len(tests) + 2),
@@ -293,12 +298,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-samples", type=int, default=20000, help="samples per LM fit (random subset)")
     ap.add_argument("--max-nfev", type=int, default=100, help="LM function evaluations per fit")
     ap.add_argument("--max-tests", type=int, default=8)
-    ap.add_argument("--lookahead-steps", type=int, default=1, help="Eq 6.8 uses lambda at k+1 (thesis)")
+    ap.add_argument("--lookahead", default="thesis",
+                    help="Eq 6.8 look-ahead: 'thesis' (k+1), 'delay' (Eq 3.49 fuel-to-sensor delay at each "
+                         "sample's speed) or a number of steps")
     ap.add_argument("--gain", type=float, default=1.0, help="fraction of the Eq 6.8 correction applied")
     ap.add_argument("--out", default=None, help="artefact path (default: the shipped data/nn_weights.json)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    train(a.seed, a.pid_seconds, a.eval_seconds, a.max_samples, a.max_nfev, a.max_tests, a.lookahead_steps,
+    look = a.lookahead if a.lookahead in ("thesis", "delay") else int(a.lookahead)
+    train(a.seed, a.pid_seconds, a.eval_seconds, a.max_samples, a.max_nfev, a.max_tests, look,
           a.gain, a.out, not a.no_progress)
     return 0
 
