@@ -61,7 +61,10 @@ PROTECT_LOW_RPM = 1500.0   # Fig 6.22 low-speed protection threshold (thesis: 85
 PROTECT_LOW_MARGIN = 0.3   # fraction of the Fig 6.20 torque applied while protecting
 
 
-def _chunk_profile(seed: int, tmap):
+THROTTLE_BIAS = 1.0    # throttle = 8.58 + 81.42 u^bias, u uniform: 1 = the thesis's uniform draw
+
+
+def _chunk_profile(seed: int, tmap, throttle_bias: float | None = None):
     """Random chunk with the Fig 6.22 protection. Deviation from the thesis: the low-speed protection acts at
     1500 rpm with 30 % of the Fig 6.20 torque instead of at 850 rpm with the full torque. On this plant a
     tip-out under load over-fuels from the wall film into the rich misfire limit for ~0.5 s; with no torque,
@@ -70,10 +73,15 @@ def _chunk_profile(seed: int, tmap):
     from drive_cycle_node.core.profiles import ProtectionLogic, RandomProfile
     prof = RandomProfile(duration_s=CHUNK_S, seed=seed, torque_map=tmap)
     prof.protection = ProtectionLogic(tmap, low_rpm=PROTECT_LOW_RPM, low_margin=PROTECT_LOW_MARGIN)
+    bias = THROTTLE_BIAS if throttle_bias is None else throttle_bias
+    if bias != 1.0:  # optional: more segments at small openings, where the air flow depends on the throttle
+        u = (prof.throttles_deg - 8.58) / (90.0 - 8.58)
+        prof.throttles_deg = 8.58 + (90.0 - 8.58) * np.clip(u, 0.0, 1.0) ** bias
     return prof
 
 
-def run_chunks(make, seeds: list[int], tmap, desc: str, progress: bool, want_sensors: bool = True) -> dict:
+def run_chunks(make, seeds: list[int], tmap, desc: str, progress: bool, want_sensors: bool = True,
+               throttle_bias: float | None = None) -> dict:
     """Run a fresh controller (``make()``) on each 100 s random chunk; cut each at a stall.
 
     Rich tip-outs from high load misfire this plant (lambda_cyl < 0.6, the wall film) and it then stalls for
@@ -84,7 +92,7 @@ def run_chunks(make, seeds: list[int], tmap, desc: str, progress: bool, want_sen
     bar = _bar(n_per * len(seeds), desc, progress)
     parts, stalls = [], 0
     for seed in seeds:
-        prof = _chunk_profile(seed, tmap)
+        prof = _chunk_profile(seed, tmap, throttle_bias)
         init = {"speed_rpm": 2000.0, "throttle_deg": float(prof.throttles_deg[0])}
         every = 1000
 
@@ -169,8 +177,8 @@ def _subsample(n: int, max_samples: int, rng) -> np.ndarray:
 
 
 def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000.0, max_samples: int = 20000,
-          max_nfev: int = 100, max_tests: int = 8, lookahead="thesis", gain: float = 1.0,
-          out_path: str | None = None, progress: bool = True, log=sys.stdout) -> dict:
+          max_nfev: int = 100, max_tests: int = 10, lookahead="delay", gain: float = 1.0,
+          out_path: str | None = None, progress: bool = True, log=sys.stdout, throttle_bias: float = 1.0) -> dict:
     t_start = time.time()
     p = load_params()
     ffp = p["feedforward"]
@@ -184,7 +192,7 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
 
     # 1. PID data (thesis: 200 000 s; here pid_seconds in 100 s chunks)
     run_pid = run_chunks(lambda: make_controller("pid"), data_seeds, tmap, f"PID data ({pid_seconds:.0f} s)",
-                         progress)
+                         progress, throttle_bias=throttle_bias)
     x, ff, lam_d, air = features_from_sensors(run_pid["sensors"], ffp)
     ok = ff > 1e-6
     y = np.where(ok, run_pid["fuel_kg_s"] / np.where(ok, ff, 1.0) - 1.0, 0.0)
@@ -205,7 +213,7 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
     rows = []
     for kind in ("pid", "fuzzy_pid"):
         run = run_chunks(lambda: make_controller(kind), eval_seeds, tmap, f"{kind} eval ({eval_seconds:.0f} s)",
-                         progress, want_sensors=False)
+                         progress, want_sensors=False, throttle_bias=throttle_bias)
         m = _metrics(kind, run, afr_d, afr_s)
         rows.append({"name": {"pid": "PID", "fuzzy_pid": "Fuzzy PID"}[kind], "error_integration": m.lambda_error_integral_s,
                      "up_peak_afr": m.up_peak_afr, "down_peak_afr": m.down_peak_afr, "stalls": run["stalls"],
@@ -218,7 +226,7 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
     best = None
     for t in range(1, max_tests + 1):
         run = run_chunks(lambda: NnController(NnParams(), ffp, weights=w), eval_seeds, tmap, f"test {t} eval",
-                         progress)
+                         progress, throttle_bias=throttle_bias)
         m = _metrics(f"test {t}", run, afr_d, afr_s)
         rec = {"name": f"Test {t}", "error_integration": m.lambda_error_integral_s, "up_peak_afr": m.up_peak_afr,
                "down_peak_afr": m.down_peak_afr, "stalls": run["stalls"], "seconds": len(run["afr"]) * 0.01,
@@ -257,7 +265,9 @@ def train(seed: int = 4, pid_seconds: float = 2000.0, eval_seconds: float = 1000
         "data": {"pid_seconds": pid_seconds, "pid_kept_seconds": round(len(y) * 0.01, 2),
                  "pid_stalled_chunks": run_pid["stalls"],
                  "profile": "RandomProfile chunks of 100 s (hold 10 s, throttle 8.58-90 deg, load 0-200 N m, "
-                            "Fig 6.22 protection with plant-derived tables), warm start 2000 rpm",
+                            "Fig 6.22 protection with plant-derived tables, low-speed protection at 1500 rpm / "
+                            "30 %), warm start 2000 rpm, first 1 s of each chunk dropped",
+                 "throttle_bias": throttle_bias,
                  "pid_chunk_seeds": data_seeds, "eval_seconds": eval_seconds, "eval_chunk_seeds": eval_seeds,
                  "samples_per_fit": max_samples, "sample_period_s": 0.01,
                  "thesis_seconds": 200000.0,
@@ -297,17 +307,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-seconds", type=float, default=1000.0, help="simulated seconds per evaluation run")
     ap.add_argument("--max-samples", type=int, default=20000, help="samples per LM fit (random subset)")
     ap.add_argument("--max-nfev", type=int, default=100, help="LM function evaluations per fit")
-    ap.add_argument("--max-tests", type=int, default=8)
-    ap.add_argument("--lookahead", default="thesis",
+    ap.add_argument("--max-tests", type=int, default=10)
+    ap.add_argument("--lookahead", default="delay",
                     help="Eq 6.8 look-ahead: 'thesis' (k+1), 'delay' (Eq 3.49 fuel-to-sensor delay at each "
                          "sample's speed) or a number of steps")
     ap.add_argument("--gain", type=float, default=1.0, help="fraction of the Eq 6.8 correction applied")
+    ap.add_argument("--throttle-bias", type=float, default=1.0,
+                    help="throttle = 8.58 + 81.42 u^bias (1 = uniform as in the thesis; 2 = more small openings)")
     ap.add_argument("--out", default=None, help="artefact path (default: the shipped data/nn_weights.json)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     look = a.lookahead if a.lookahead in ("thesis", "delay") else int(a.lookahead)
     train(a.seed, a.pid_seconds, a.eval_seconds, a.max_samples, a.max_nfev, a.max_tests, look,
-          a.gain, a.out, not a.no_progress)
+          a.gain, a.out, not a.no_progress, throttle_bias=a.throttle_bias)
     return 0
 
 
