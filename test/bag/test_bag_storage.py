@@ -197,3 +197,13 @@ def test_sigkill_then_reindex(tmp_path):
 def test_reindex_cli_errors(tmp_path, capsys):
     assert RX.main([str(tmp_path / "nope")]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_step_tracker_periodic_topic_stride():
+    # /plant/diagnostics is published every 100 steps: that is its grid, not 99 missing steps per sample.
+    tr = gaps.StepTracker()
+    for k in range(0, 1001, 100):
+        if k != 500:
+            tr.add("/plant/diagnostics", k)
+    d = tr.report()["topics"]["/plant/diagnostics"]
+    assert d["stride"] == 100 and d["missing_steps"] == 1 and d["missing_ranges"] == [[500, 500]]

@@ -53,7 +53,11 @@ class CatalystNode:
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
         self.pub = self.node.create_publisher(CatalystState, "/catalyst/state", qos)
-        self.node.create_subscription(EngineState, "/engine/state", self._on_state, qos)
+        # Deep reader history: the plant does not wait for this node (it is no lockstep peer), so a stall of this
+        # process longer than 100 steps would otherwise drop states (seen in a lockstep run at ~330 steps/s).
+        sub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+        self.node.create_subscription(EngineState, "/engine/state", self._on_state, sub_qos)
 
     def _afr(self, st) -> float:
         if self.afr_source == "cylinder":

@@ -18,10 +18,10 @@ import numpy as np
 SIDECAR_NAME = "recording.json"
 
 
-def _ranges(missing: np.ndarray) -> list[list[int]]:
+def _ranges(missing: np.ndarray, stride: int = 1) -> list[list[int]]:
     if missing.size == 0:
         return []
-    breaks = np.flatnonzero(np.diff(missing) != 1)
+    breaks = np.flatnonzero(np.diff(missing) != stride)
     starts = np.concatenate(([missing[0]], missing[breaks + 1]))
     ends = np.concatenate((missing[breaks], [missing[-1]]))
     return [[int(a), int(b)] for a, b in zip(starts, ends)]
@@ -51,20 +51,26 @@ class StepTracker:
             lo, hi = int(u[0]), int(u[-1])
             union_lo = lo if union_lo is None else min(union_lo, lo)
             union_hi = hi if union_hi is None else max(union_hi, hi)
-            full = np.arange(lo, hi + 1, dtype=np.int64)
+            # Periodic topics (e.g. /plant/diagnostics every 100 steps): the expected grid has the stride of the
+            # greatest common divisor of the step differences.
+            stride = int(np.gcd.reduce(np.diff(u))) if u.size > 2 else 1
+            stride = max(stride, 1)
+            full = np.arange(lo, hi + 1, stride, dtype=np.int64)
             missing = np.setdiff1d(full, u, assume_unique=True)
             topics[topic] = {
                 "messages": int(a.size),
                 "first_step": lo,
                 "last_step": hi,
+                "stride": stride,
                 "missing_steps": int(missing.size),
-                "missing_ranges": _ranges(missing)[:1000],
+                "missing_ranges": _ranges(missing, stride)[:1000],
                 "duplicates": int(a.size - u.size),
                 "out_of_order": int((np.diff(a) < 0).sum()) if a.size > 1 else 0,
             }
         for topic, info in topics.items():
-            info["head_missing_vs_union"] = int(info["first_step"] - union_lo)
-            info["tail_missing_vs_union"] = int(union_hi - info["last_step"])
+            # In units of the topic's own grid: a topic published every 100 steps is not "short" by 99 steps.
+            info["head_missing_vs_union"] = int((info["first_step"] - union_lo) // info["stride"])
+            info["tail_missing_vs_union"] = int((union_hi - info["last_step"]) // info["stride"])
         no_step = {t: n for t, n in self._counts.items() if t not in self._steps}
         # Duplicates are not losses: the plant re-publishes a step that got no answer (contract, lockstep 4).
         lossless = all(i["missing_steps"] == 0 for i in topics.values())

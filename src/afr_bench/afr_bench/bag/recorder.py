@@ -26,6 +26,7 @@ from pathlib import Path
 from . import gaps
 from . import metadata as md
 from . import typestore as ts
+from .typestore import split_ros_args
 from .writer import COMPRESSIONS, BagWriter, WriterOptions
 
 
@@ -85,6 +86,7 @@ class Recorder:
         self.node = Node(node_name, parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.use_sim_time = use_sim_time
         self._qos_noted: set[str] = set()
+        self._subs: list = []
         self.received = 0
         for name, typ in topics.items():
             cls = ts.rclpy_class(typ)
@@ -99,9 +101,8 @@ class Recorder:
                 durability=DurabilityPolicy.TRANSIENT_LOCAL if name in ts.TRANSIENT_LOCAL_TOPICS
                 else DurabilityPolicy.VOLATILE)
             writer.add_topic(name, typ)
-            self.node.create_subscription(cls, name, functools.partial(self._on_msg, name, typ), qos, raw=True)
-        # Closes the open chunk when traffic stops, so a crash after a quiet period loses nothing.
-        self.node.create_timer(0.25, writer.tick)
+            sub = self.node.create_subscription(cls, name, functools.partial(self._on_msg, name, typ), qos, raw=True)
+            self._subs.append((sub, name, typ))
 
     def _on_msg(self, topic: str, typ: str, data: bytes, info) -> None:
         if self.use_sim_time:
@@ -124,24 +125,48 @@ class Recorder:
             except Exception:
                 pass
 
-    def spin(self, duration_s: float = 0.0) -> None:
-        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    def spin(self, duration_s: float = 0.0, stop=lambda: False, drain_idle_s: float = 0.5,
+             drain_max_s: float = 60.0) -> None:
+        """Take messages until ``stop()`` (or ``duration_s``), then drain what the middleware still holds.
 
-        ex = SingleThreadedExecutor(context=self.node.context)
-        ex.add_node(self.node)
+        Messages are taken straight from the subscriptions (``take_message`` in a loop) instead of through
+        ``Executor.spin_once``: the executor rebuilds its wait set for every callback, which limits a Python
+        subscriber to ~1.7k messages/s -- less than a lockstep bench running faster than real time produces
+        (11 topics x ~330 steps/s). Draining at the end matters for the same reason: at SIGINT the DDS
+        reader may still hold queued samples.
+        """
+        subs = self._subs
         t_end = time.monotonic() + duration_s if duration_s > 0 else None
-        try:
-            while self.rclpy.ok(context=self.node.context):
-                ex.spin_once(timeout_sec=0.1)
-                if t_end is not None and time.monotonic() >= t_end:
-                    break
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception as exc:  # RCLError "context is not valid" on SIGTERM/SIGINT shutdown
-            if "context" not in str(exc).lower():
-                raise
-        finally:
-            ex.remove_node(self.node)
+        draining_since = None
+        last_msg = time.monotonic()
+        while True:
+            n = 0
+            for sub, topic, typ in subs:
+                for _ in range(1000):  # bounded so one busy topic cannot starve the others
+                    try:
+                        with sub.handle:
+                            got = sub.handle.take_message(sub.msg_type, True)
+                    except Exception as exc:  # context shut down under us
+                        if "context" in str(exc).lower() or "invalid" in str(exc).lower():
+                            return
+                        raise
+                    if got is None:
+                        break
+                    data, info = got
+                    self._on_msg(topic, typ, data, info)
+                    n += 1
+            now = time.monotonic()
+            if n:
+                last_msg = now
+            else:
+                self.writer.tick()
+            if draining_since is None and (stop() or (t_end is not None and now >= t_end)
+                                           or not self.rclpy.ok(context=self.node.context)):
+                draining_since = now
+            if draining_since is not None and (now - last_msg >= drain_idle_s or now - draining_since >= drain_max_s):
+                return
+            if not n:
+                time.sleep(0.002)
 
     def finish(self) -> dict:
         rep = self.tracker.report()
@@ -179,6 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # ROS arguments (`--ros-args -r __node:=... -p ...`, as `afr-bench up` and `ros2 run` pass them) go to rclpy.
+    ros_argv, argv = split_ros_args(argv)
     a = build_parser().parse_args(argv)
     try:
         if a.queue_depth < 1:
@@ -197,16 +225,22 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.ALL)
+    # Own signal handling: SIGINT/SIGTERM only request a stop, so the context stays valid while the recorder
+    # drains the samples the middleware still holds, closes the bag and writes the gap report.
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+
+    rclpy.init(args=["afr_bench_recorder"] + ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     rec = None
     try:
         rec = Recorder(writer, topics, use_sim_time=a.use_sim_time, queue_depth=a.queue_depth)
         print(f"[record] recording {len(topics)} topic(s) to {bag_dir}", flush=True)
-        rec.spin(a.duration_s)
+        rec.spin(a.duration_s, stop=lambda: stop["flag"])
     finally:
-        # Ignore further signals while the bag is being closed: a second Ctrl-C must not truncate it.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         rep = rec.finish() if rec is not None else None
         if rep is None:
             writer.close()

@@ -179,3 +179,15 @@ def rclpy_class(typename: str):
 
     pkg, _, name = typename.split("/")
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(ros_args, user_args): everything from ``--ros-args`` up to a lone ``--`` (or the end) is for rclpy."""
+    if "--ros-args" not in argv:
+        return [], list(argv)
+    i = argv.index("--ros-args")
+    rest = argv[i:]
+    if "--" in rest:
+        j = rest.index("--")
+        return rest[:j + 1], argv[:i] + rest[j + 1:]
+    return rest, argv[:i]
