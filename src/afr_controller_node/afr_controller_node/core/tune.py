@@ -111,7 +111,8 @@ def tune_pid(maxiter: int = 12, popsize: int = 6, seed: int = 1, initial: dict |
     ref_ov = {"pid": {"kp": kp0, "ki_per_s": ki0, "kd_s": kd0}}
     print(describe("before (config)  ", (base.kp, base.ki_per_s, base.kd_s), before_cfg, idle_error("pid", {})),
           file=out)
-    print(describe("before (thesis)  ", (kp0, ki0, kd0), before_ref, idle_error("pid", ref_ov)), file=out)
+    idle_ref = idle_error("pid", ref_ov)
+    print(describe("before (thesis)  ", (kp0, ki0, kd0), before_ref, idle_ref), file=out)
 
     total = (maxiter + 1) * popsize * len(BOUNDS)
     bar = tqdm(total=total, desc="tune pid (step test evals)", disable=not progress, file=sys.stderr)
@@ -135,13 +136,15 @@ def tune_pid(maxiter: int = 12, popsize: int = 6, seed: int = 1, initial: dict |
     gains = tuple(float(v) for v in res.x)
     ov = {"pid": {"kp": gains[0], "ki_per_s": gains[1], "kd_s": gains[2]}}
     after, _, _ = evaluate("pid", ov, initial=initial)
-    print(describe("after  (tuned)   ", gains, after, idle_error("pid", ov)), file=out)
+    idle_after = idle_error("pid", ov)
+    print(describe("after  (tuned)   ", gains, after, idle_after), file=out)
     print(f"{len(cache)} simulations of {step_profile().duration_s:.0f} s in {time.time() - t0:.1f} s wall", file=out)
     print("config/controllers.yaml pid section:\n"
           f"  kp: {{value: {gains[0]:.4f}, ...}}\n  ki_per_s: {{value: {gains[1]:.4f}, ...}}\n"
           f"  kd_s: {{value: {gains[2]:.5f}, ...}}", file=out)
     return {"gains": gains, "before": before_cfg, "before_thesis": before_ref, "after": after,
-            "thesis_mapped": (kp0, ki0, kd0, ff_ref), "n_sims": len(cache)}
+            "thesis_mapped": (kp0, ki0, kd0, ff_ref), "n_sims": len(cache),
+            "J_before_thesis": objective_value(before_ref, idle_ref), "J_after": objective_value(after, idle_after)}
 
 
 FUZZY_BOUNDS = ((0.0, 0.5), (0.0, 3.0), (0.0, 0.03))  # s_p [-], s_i [1/s], s_d [s] per universe unit
