@@ -21,8 +21,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 
 from afr_bench.bag import gaps, reader as R, reindex as RX, typestore as T
-from afr_bench.bag.writer import BagWriter, WriterOptions
-from bagtest_util import T0_NS, DT_NS, TOPIC_MAKERS, write_small_bag
+from afr_bench.bag.writer import WriterOptions
+from bagtest_util import write_small_bag
 
 HERE = Path(__file__).resolve().parent
 

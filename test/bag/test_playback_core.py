@@ -8,7 +8,7 @@ import pytest
 
 from afr_bench.bag import typestore as T
 from afr_bench.bag.playback import CommandTable, TimedPlayback
-from afr_bench.bag.reader import BagMessage, read_messages
+from afr_bench.bag.reader import BagMessage
 from bagtest_util import T0_NS, write_small_bag
 
 

@@ -24,7 +24,7 @@ from rosbags.rosbag2 import Reader
 
 from afr_bench.bag import gaps, reindex as RX, typestore as T
 from afr_bench.bag.reader import read_messages
-from bagtest_util import TOPIC_MAKERS, engine_state, load, throttle, write_small_bag
+from bagtest_util import load, throttle, write_small_bag
 from dds_inproc import InProc, wait_log
 
 pytestmark = pytest.mark.dds

@@ -8,7 +8,6 @@ and two bags are compared side by side.
 import json
 import math
 
-import numpy as np
 import pytest
 
 from afr_bench import report as RP

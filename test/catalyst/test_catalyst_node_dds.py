@@ -24,8 +24,8 @@ def test_catalyst_node_publishes_efficiencies_and_means(launch, node_cmd, ros_en
     got, everything = {}, []
     try:
         pub = p.node.create_publisher(EngineState, "/engine/state", p.qos())
-        p.node.create_subscription(CatalystState, "/catalyst/state", lambda m: (got.setdefault(m.step, m), everything.append(m)),
-                                   p.qos())
+        p.node.create_subscription(CatalystState, "/catalyst/state",
+                                   lambda m: (got.setdefault(m.step, m), everything.append(m)), p.qos())
         p.spin_until(lambda: pub.get_subscription_count() > 0 and p.node.count_publishers("/catalyst/state") > 0,
                      20, "catalyst_node match")
         p.spin_for(0.3)

@@ -12,7 +12,6 @@ the last command re-stamped (``--at-end hold``, default) or the player exits (``
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
