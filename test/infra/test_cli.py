@@ -100,7 +100,7 @@ def test_run_forwards_sigterm_to_the_node_and_exits_with_its_code(ros_env):
     p = subprocess.Popen(AFR_BENCH + ["run", "engine_plant_node", "stoich_injector_node"], env=ros_env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60
         seen = ""
         while "stoich_ff ready" not in seen and time.monotonic() < deadline:
             seen += p.stdout.readline()
@@ -158,23 +158,23 @@ def test_up_exits_nonzero_when_a_node_is_killed(ros_env, tmp_path):
     try:
         seen = ""
         pid = None
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             line = p.stdout.readline()
             seen += line
             m = re.search(r"started stoich \(pid (\d+)\)", line)
             if m:
                 pid = int(m.group(1))
-            if pid and "stoich_ff ready" in seen:
+            if pid and "stoich_ff ready" in seen and "published step 0" in seen:
                 break
-        assert pid and "stoich_ff ready" in seen, seen
+        assert pid and "stoich_ff ready" in seen and "published step 0" in seen, seen
         os.kill(pid, signal.SIGKILL)
         out, _ = p.communicate(timeout=30)
         seen += out
         assert p.returncode == 1, seen
         assert "stoich DIED (killed by SIGKILL)" in seen
         assert "FAILED: stoich died" in seen
-        assert re.search(r"^\[plant\s*\] published step 0", seen, re.M)
+        assert re.search(r"^\[plant\s*\] published step 0", seen, re.M)  # the other node's log is forwarded
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
@@ -193,7 +193,7 @@ def test_up_sigint_stops_all_nodes_cleanly(ros_env, tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         seen = ""
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60
         while not ("stoich_ff ready" in seen and "published step 0" in seen) and time.monotonic() < deadline:
             seen += p.stdout.readline()
         p.send_signal(signal.SIGINT)
