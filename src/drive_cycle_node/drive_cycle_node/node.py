@@ -67,11 +67,13 @@ class DriveCycleNode(Node):
                                      gear_strategy=gp("gear_strategy") or None, control_dt_s=self.dt_s)
         self.is_cycle = isinstance(self.profile, DriveCycleProfile)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+        # writers keep 20 s of history for readers that do not gate the lockstep (the recorder)
+        wqos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2000)
         # no QoS-event waitables: the executor re-adds each one on every spin (lockstep latency)
         pev = PublisherEventCallbacks(use_default_callbacks=False)
-        self.pub_throttle = self.create_publisher(ThrottleCommand, "/plant/throttle_cmd", qos, event_callbacks=pev)
-        self.pub_load = self.create_publisher(LoadCommand, "/plant/load_cmd", qos, event_callbacks=pev)
-        self.pub_vehicle = self.create_publisher(VehicleState, "/vehicle/state", qos, event_callbacks=pev)
+        self.pub_throttle = self.create_publisher(ThrottleCommand, "/plant/throttle_cmd", wqos, event_callbacks=pev)
+        self.pub_load = self.create_publisher(LoadCommand, "/plant/load_cmd", wqos, event_callbacks=pev)
+        self.pub_vehicle = self.create_publisher(VehicleState, "/vehicle/state", wqos, event_callbacks=pev)
         self.sub_state = self.create_subscription(
             EngineState, "/engine/state", self._on_state, qos,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))

@@ -21,7 +21,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from afr_hil_msgs.msg import (EcuSensors, EngineState, InjectorCommand, LambdaSensor, LoadCommand,
                               PlantDiagnostics, ThrottleCommand)
 
-from .core import EngineInputs, EngineSim, Sensors, load_engine_params
+from .core import EngineInputs, EngineSim, Sensors, load_engine_params, packed
+from .core.steady_torque import steady_speed_rpm
 from .core import layout as L
 from .core.loop_stats import LoopStats
 from .core.watchdog import InjectorWatchdog, fallback_fuel_kg_s
@@ -34,6 +35,10 @@ except ImportError:  # pragma: no cover - rosgraph_msgs ships with rclpy
 
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# Readers that do not gate the lockstep (recorder, catalyst, monitors) may fall behind: the plant's writers keep
+# 20 s of history so a reliable reader that stalls for a while still gets every step.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 LOAD_MODE_NAMES = {LoadCommand.MODE_TORQUE: "torque", LoadCommand.MODE_SPEED: "speed",
                    LoadCommand.MODE_VEHICLE: "vehicle"}
 
@@ -44,7 +49,8 @@ PARAMS = {
     "dyno_mode": ("torque", "load mode until the first LoadCommand arrives: torque | speed | vehicle"),
     "physics_dt_s": (0.0, "physics step [s]; 0 = the engine file's dt_s (1 ms)"),
     "publish_rate_hz": (100.0, "control / publish rate [Hz]; its period must be a whole number of physics steps"),
-    "initial_speed_rpm": (850.0, "initial engine speed [rpm] (settled start)"),
+    "initial_speed_rpm": (850.0, "initial engine speed [rpm]; 0 = the steady speed for initial_throttle_deg and "
+                                 "initial_load_nm (settled start at the first operating point)"),
     "initial_throttle_deg": (8.58, "throttle the initial manifold state is settled for [deg]"),
     "initial_load_nm": (0.0, "load torque until the first LoadCommand [N m]"),
     "watchdog_steps": (10, "control steps without an injector command before open-loop stoichiometric fallback"),
@@ -94,8 +100,12 @@ class EnginePlantNode(Node):
         for n in ("injector_timeout_s", "republish_s", "wait_for_peers_s", "duration_s"):
             if not (math.isfinite(float(g(n))) and float(g(n)) >= 0.0):
                 raise ParameterError(f"{n}: must be a finite number >= 0, got {g(n)}")
+        speed0 = float(g("initial_speed_rpm"))
+        if speed0 == 0.0:
+            speed0 = steady_speed_rpm(packed(self.engine), float(g("initial_throttle_deg")),
+                                      float(g("initial_load_nm")))
         try:
-            self.sim = EngineSim(self.engine, dt_s=dt, speed_rpm=float(g("initial_speed_rpm")),
+            self.sim = EngineSim(self.engine, dt_s=dt, speed_rpm=speed0,
                                  throttle_deg=float(g("initial_throttle_deg")))
         except ValueError as e:
             raise ParameterError(f"initial state: {e}") from None
@@ -126,7 +136,7 @@ class EnginePlantNode(Node):
         # No QoS-event handlers: each one is a waitable the executor re-adds on every spin (measured: a third
         # of the lockstep step time went into rebuilding the wait set).
         pub = lambda t, n: self.create_publisher(  # noqa: E731
-            t, n, LOCKSTEP_QOS, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+            t, n, STATE_QOS, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         sub = lambda t, n, cb: self.create_subscription(  # noqa: E731
             t, n, cb, LOCKSTEP_QOS, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.pub_state = pub(EngineState, "/engine/state")
@@ -138,7 +148,8 @@ class EnginePlantNode(Node):
         self.sub_load = sub(LoadCommand, "/plant/load_cmd", self._on_load)
         self.sub_inj = sub(InjectorCommand, "/plant/injector_cmd", self._on_injector)
         self.get_logger().info(
-            f"{self.engine.name}: {self.mode}, {rate:g} Hz control, {dt * 1e3:g} ms physics "
+            f"{self.engine.name}: {self.mode}, {rate:g} Hz control, {dt * 1e3:g} ms physics, start at "
+            f"{speed0:.0f} rpm / {float(g('initial_throttle_deg')):g} deg, "
             f"({self.n_phys} steps/period), watchdog {self.watchdog.timeout_steps} steps")
 
     # ---------------------------------------------------------------- input callbacks (validation only)

@@ -1,8 +1,6 @@
 """Algebraic steady-state operating points (no time integration): what a dyno reads once everything settled."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import layout as L
@@ -30,21 +28,27 @@ def steady_point(P: np.ndarray, speed_rpm: float, throttle_deg: float) -> dict:
             "torque_brake_nm": steady_brake_torque_nm(P, speed_rpm, throttle_deg)}
 
 
-def no_load_speed_rpm(P: np.ndarray, throttle_deg: float, lo_rpm: float = 400.0, hi_rpm: float = 6000.0) -> float:
-    """Speed where brake torque is zero at this throttle (unloaded steady state), by bisection."""
-    f_lo = steady_brake_torque_nm(P, lo_rpm, throttle_deg)
-    f_hi = steady_brake_torque_nm(P, hi_rpm, throttle_deg)
-    if f_lo <= 0.0:
-        return lo_rpm
-    if f_hi >= 0.0:
+def steady_speed_rpm(P: np.ndarray, throttle_deg: float, load_nm: float = 0.0, lo_rpm: float = 400.0,
+                     hi_rpm: float = 6000.0) -> float:
+    """Speed where brake torque equals ``load_nm`` at this throttle (the stable, falling-torque branch), by
+    bisection on [lo_rpm, hi_rpm]; the bound itself when the torque curve does not cross the load there."""
+    f = lambda n: steady_brake_torque_nm(P, n, throttle_deg) - load_nm  # noqa: E731
+    if f(hi_rpm) >= 0.0:
         return hi_rpm
+    if f(lo_rpm) <= 0.0:
+        return lo_rpm
     for _ in range(80):
         mid = 0.5 * (lo_rpm + hi_rpm)
-        if steady_brake_torque_nm(P, mid, throttle_deg) > 0.0:
+        if f(mid) > 0.0:
             lo_rpm = mid
         else:
             hi_rpm = mid
     return 0.5 * (lo_rpm + hi_rpm)
+
+
+def no_load_speed_rpm(P: np.ndarray, throttle_deg: float, lo_rpm: float = 400.0, hi_rpm: float = 6000.0) -> float:
+    """Speed where brake torque is zero at this throttle (unloaded steady state)."""
+    return steady_speed_rpm(P, throttle_deg, 0.0, lo_rpm, hi_rpm)
 
 
 def max_vol_eff(P: np.ndarray) -> float:
@@ -54,4 +58,4 @@ def max_vol_eff(P: np.ndarray) -> float:
     return max(normalised_air_charge_pa(p, n, P) / p for n in np.linspace(500.0, 7000.0, 131))
 
 
-__all__ = ["steady_brake_torque_nm", "steady_point", "no_load_speed_rpm", "max_vol_eff", "math"]
+__all__ = ["steady_brake_torque_nm", "steady_point", "steady_speed_rpm", "no_load_speed_rpm", "max_vol_eff"]
