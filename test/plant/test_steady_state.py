@@ -57,3 +57,17 @@ def test_power_gap_is_reported_not_hidden(params):
     _, o = run_speed_mode(params, 5000, 90.0, seconds=1.0)
     p_kw = o.torque_brake_nm * 5000 * math.pi / 30e3
     assert 50.0 < p_kw < 99.0
+
+
+def test_settled_start_at_an_operating_point_stays_there(params):
+    """steady_speed_rpm(50 deg, 130 N m) is a real equilibrium: started there with stoichiometric fuel under
+    130 N m, the engine moves less than 20 rpm in 3 s (the start of the 5.3.3 step test)."""
+    from engine_plant_node.core import packed
+    from engine_plant_node.core.steady_torque import steady_brake_torque_nm, steady_speed_rpm
+    P = packed(params)
+    n0 = steady_speed_rpm(P, 50.0, 130.0)
+    assert abs(steady_brake_torque_nm(P, n0, 50.0) - 130.0) < 0.01
+    sim = EngineSim(params, speed_rpm=n0, throttle_deg=50.0)
+    for _ in range(300):
+        o = sim.advance(EngineInputs(throttle_deg=50.0, fuel_inj_kg_s=stoich_fuel(sim), load_torque_nm=130.0), 0.01)
+    assert abs(o.speed_rpm - n0) < 20.0

@@ -102,8 +102,11 @@ class EnginePlantNode(Node):
                 raise ParameterError(f"{n}: must be a finite number >= 0, got {g(n)}")
         speed0 = float(g("initial_speed_rpm"))
         if speed0 == 0.0:
-            speed0 = steady_speed_rpm(packed(self.engine), float(g("initial_throttle_deg")),
-                                      float(g("initial_load_nm")))
+            try:
+                speed0 = steady_speed_rpm(packed(self.engine), float(g("initial_throttle_deg")),
+                                          float(g("initial_load_nm")))
+            except ValueError as e:
+                raise ParameterError(str(e)) from None
         try:
             self.sim = EngineSim(self.engine, dt_s=dt, speed_rpm=speed0,
                                  throttle_deg=float(g("initial_throttle_deg")))

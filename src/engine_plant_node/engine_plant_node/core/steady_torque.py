@@ -30,20 +30,28 @@ def steady_point(P: np.ndarray, speed_rpm: float, throttle_deg: float) -> dict:
 
 def steady_speed_rpm(P: np.ndarray, throttle_deg: float, load_nm: float = 0.0, lo_rpm: float = 400.0,
                      hi_rpm: float = 6000.0) -> float:
-    """Speed where brake torque equals ``load_nm`` at this throttle (the stable, falling-torque branch), by
-    bisection on [lo_rpm, hi_rpm]; the bound itself when the torque curve does not cross the load there."""
+    """Speed where brake torque equals ``load_nm`` at this throttle on the stable (falling-torque) branch [rpm].
+
+    The torque peak is located on a 50 rpm grid, then the crossing above it is bisected. Returns hi_rpm when the
+    engine out-pulls the load everywhere; raises ValueError when the load exceeds the torque at every speed.
+    """
     f = lambda n: steady_brake_torque_nm(P, n, throttle_deg) - load_nm  # noqa: E731
-    if f(hi_rpm) >= 0.0:
+    grid = np.arange(lo_rpm, hi_rpm + 1.0, 50.0)
+    vals = np.array([f(n) for n in grid])
+    i = int(np.argmax(vals))
+    if vals[i] < 0.0:
+        raise ValueError(f"initial_load_nm: {load_nm} N m exceeds the steady torque at {throttle_deg} deg "
+                         f"({load_nm + vals[i]:.1f} N m at best)")
+    if vals[-1] >= 0.0:
         return hi_rpm
-    if f(lo_rpm) <= 0.0:
-        return lo_rpm
-    for _ in range(80):
-        mid = 0.5 * (lo_rpm + hi_rpm)
+    lo, hi = float(grid[i]), float(grid[-1])
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
         if f(mid) > 0.0:
-            lo_rpm = mid
+            lo = mid
         else:
-            hi_rpm = mid
-    return 0.5 * (lo_rpm + hi_rpm)
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def no_load_speed_rpm(P: np.ndarray, throttle_deg: float, lo_rpm: float = 400.0, hi_rpm: float = 6000.0) -> float:
