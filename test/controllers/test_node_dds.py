@@ -154,7 +154,7 @@ def test_realtime_switch_with_bench_plant(rclpy_ctx, launch, node_cmd, ros_env, 
         launch(controller_cmd("b_ctrl", SECOND, "configure"), name="b_ctrl")
         time.sleep(3.0)
         plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "mode:=realtime",
-                                "-p", "duration_s:=12.0", "-p", "wait_for_peers_s:=20.0",
+                                "-p", "duration_s:=20.0", "-p", "wait_for_peers_s:=20.0",
                                 "-p", "initial_speed_rpm:=1500.0", "-p", "initial_throttle_deg:=15.0"),
                        name="plant")
         launch([sys.executable, str(script), "--steps", "100000", "--out", str(tmp_path / "rt.jsonl")],
@@ -176,7 +176,9 @@ def test_realtime_switch_with_bench_plant(rclpy_ctx, launch, node_cmd, ros_env, 
     b_steps = [k for k in steps if cmds[k][0][0] == "/b_ctrl"]
     assert b_steps, "the second controller never answered"
     first_b = b_steps[0]
+    assert first_b + 50 < steps[-1], f"switch too late in the run (step {first_b} of {steps[-1]})"
     window = range(first_b - 50, first_b + 50)
-    assert not [k for k in window if k not in cmds], "a step without a command around the switch"
+    missing = [k for k in window if k not in cmds]
+    assert not missing, f"steps without a command around the switch at {first_b}: {missing[:10]}"
     jump = cmds[first_b][0][1] / cmds[first_b - 1][0][1] - 1
     assert abs(jump) < 0.01, f"command jumped {100 * jump:.2f} % at the real-time switch"

@@ -327,12 +327,19 @@ class AfrControllerNode(LifecycleNode):
                 self._call_switch(active[0], self.fqn, req.at_step)
                 resp.success, resp.message = True, f"armed; hand-over requested from {active[0]}"
             else:
-                # nobody drives the injector (the plant's watchdog does): activate now and answer from the next
-                # step on; buffered steps are not answered late (the watchdog has covered them)
+                # nobody drives the injector: the previous node released just before this request arrived (a
+                # hand-over whose confirmation overtook the arming), or it died and the plant's watchdog drives.
+                # Activate now; answer the newest step if nobody answered it (the plant is waiting on it),
+                # older buffered steps are not answered late.
                 self.armed_from = None
-                self.sensors_buf.clear()
                 self.trigger_activate()
                 ok = self.is_active
+                newest = max(self.sensors_buf, default=None)
+                if ok and newest is not None and newest > self.others_last_step and newest not in self.cmd_buf:
+                    self._track_pending(before_step=newest)
+                    s_, dt_ = self.sensors_buf.pop(newest)
+                    self._publish_cmd(newest, self.ctrl.step(s_, dt_))
+                self.sensors_buf.clear()
                 resp.success = ok
                 resp.message = "no active controller: active from the next step" if ok else "activation refused"
                 resp.switched_at_step = self.last_step + 1 if ok else 0
