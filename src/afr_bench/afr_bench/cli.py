@@ -483,10 +483,11 @@ def cmd_echo(args: argparse.Namespace) -> int:
         node.destroy_node()
     except KeyboardInterrupt:
         return 0
-    except Exception as exc:  # rclpy's ExternalShutdownException on SIGTERM, RCLError when the context dies
-        if type(exc).__name__ in {"ExternalShutdownException", "RCLError"}:
-            return 0
-        raise
+    except Exception:
+        # SIGTERM: ExternalShutdownException, or RCLError / pybind RuntimeError when the context dies inside a take.
+        if rclpy.ok():
+            raise
+        return 0
     finally:
         if rclpy.ok():
             rclpy.shutdown()

@@ -127,8 +127,10 @@ def main(args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
-    except Exception as exc:  # RCLError "context is not valid" when SIGTERM lands inside spin_once
-        if type(exc).__name__ != "RCLError":
+    except Exception:
+        # A SIGINT/SIGTERM that shuts the context down while spin is inside a take surfaces as RCLError
+        # ("context is not valid") or a pybind RuntimeError ("Unable to convert call argument"): a clean stop.
+        if rclpy.ok():
             raise
     finally:
         summary = (f"stopping after {node.answered} answered steps, {node.bad_inputs} bad inputs, "

@@ -146,8 +146,8 @@ def main():
                     rclpy.spin_once(node, timeout_sec=max(0.0, end - time.monotonic()))
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         rc = 0
-    except Exception as exc:
-        if type(exc).__name__ != "RCLError":
+    except Exception:
+        if rclpy.ok():  # not the shutdown race (RCLError / pybind RuntimeError inside a take): a real error
             raise
         rc = 0
     print("RESULT " + json.dumps(result), flush=True)
