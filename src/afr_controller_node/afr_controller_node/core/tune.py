@@ -74,10 +74,11 @@ def objective_value(m, idle_err: float = 0.0) -> float:
     return abs(m.max_error_afr) + excess + IDLE_PENALTY_PER_PCT * max(0.0, 100.0 * idle_err - IDLE_LIMIT_PCT)
 
 
-def describe(label: str, gains: tuple, m, idle_err: float = 0.0) -> str:
+def describe(label: str, gains: tuple, m, idle_err: float = 0.0, names=("Kp", "Ki", "Kd")) -> str:
     ts = m.settling_time_s
     ts_s = "not settled" if ts is None or not math.isfinite(ts) else f"{ts:.3f} s"
-    return (f"{label}: Kp={gains[0]:.4f} Ki={gains[1]:.4f} 1/s Kd={gains[2]:.5f} s | settling(+-1%)={ts_s} "
+    return (f"{label}: {names[0]}={gains[0]:.4f} {names[1]}={gains[1]:.4f} 1/s {names[2]}={gains[2]:.5f} s | "
+            f"settling(+-1%)={ts_s} "
             f"max error={m.max_error_afr:+.3f} AFR @ {m.max_error_time_s:.2f} s | "
             f"error integration={m.lambda_error_integral_s:.4f} lambda*s | up/down peak="
             f"{m.up_peak_afr:.3f}/{m.down_peak_afr:.3f} | idle |lambda err|={100 * idle_err:.3f} % | "
@@ -162,7 +163,8 @@ def tune_fuzzy(maxiter: int = 8, popsize: int = 6, seed: int = 1, initial: dict 
     before, _, _ = evaluate("fuzzy_pid", {}, initial=initial)
     pid = load_params()["pid"]
     print(describe("PID (config)     ", (pid.kp, pid.ki_per_s, pid.kd_s), pid_ref, idle_error("pid", {})), file=out)
-    print(describe("before fuzzy s_*=", x0, before, idle_error("fuzzy_pid", {})), file=out)
+    names = ("s_p", "s_i", "s_d")
+    print(describe("before (fuzzy)   ", x0, before, idle_error("fuzzy_pid", {}), names), file=out)
     bar = tqdm(total=(maxiter + 1) * popsize * 3, desc="tune fuzzy_pid (step test evals)", disable=not progress,
                file=sys.stderr)
     cache: dict = {}
@@ -184,7 +186,7 @@ def tune_fuzzy(maxiter: int = 8, popsize: int = 6, seed: int = 1, initial: dict 
     x = tuple(float(v) for v in res.x)
     ov = {"fuzzy": {"scale_kp": x[0], "scale_ki_per_s": x[1], "scale_kd_s": x[2]}}
     after, _, _ = evaluate("fuzzy_pid", ov, initial=initial)
-    print(describe("after  fuzzy s_*=", x, after, idle_error("fuzzy_pid", ov)), file=out)
+    print(describe("after  (fuzzy)   ", x, after, idle_error("fuzzy_pid", ov), names), file=out)
     print(f"config/controllers.yaml fuzzy section: scale_kp={x[0]:.4f} scale_ki_per_s={x[1]:.4f} "
           f"scale_kd_s={x[2]:.5f}", file=out)
     return {"scales": x, "before": before, "after": after, "pid": pid_ref, "n_sims": len(cache)}
