@@ -187,3 +187,42 @@ def test_realtime_switch_with_bench_plant(rclpy_ctx, launch, node_cmd, ros_env, 
     assert not missing, f"steps without a command around the switch at {first_b}: {missing[:10]}"
     jump = cmds[first_b][0][1] / cmds[first_b - 1][0][1] - 1
     assert abs(jump) < 0.01, f"command jumped {100 * jump:.2f} % at the real-time switch"
+
+
+def test_lifecycle_transitions_and_parameters(rclpy_ctx):
+    """configure -> activate -> deactivate in process; a bad `controller` fails configure; desired_afr reaches
+    the controller (14.664 for the catalyst tests)."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from afr_controller_node.node import AfrControllerNode
+
+    bad = AfrControllerNode("bad_ctrl", parameter_overrides=[Parameter("controller", value="lqr")])
+    try:
+        assert bad.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert bad.ctrl is None
+    finally:
+        bad.destroy_node()
+    n = AfrControllerNode("cat_ctrl", parameter_overrides=[Parameter("controller", value="fuzzy_pid"),
+                                                           Parameter("desired_afr", value=14.664)])
+    try:
+        assert n.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert n.ctrl.name == "fuzzy_pid" and n.ctrl.ff.params.desired_afr == 14.664
+        assert n.trigger_activate() == TransitionCallbackReturn.SUCCESS and n.is_active
+        assert n.trigger_deactivate() == TransitionCallbackReturn.SUCCESS and not n.is_active
+        # safety: activation is refused while another live node reports itself active
+        from afr_hil_msgs.msg import ControllerStatus
+        from rclpy.node import Node
+        other = Node("other_ctrl")
+        try:
+            st = ControllerStatus()
+            st.node_name, st.controller, st.active = "/other_ctrl", "pid", True
+            n.peers["/other_ctrl"] = st
+            t_end = time.monotonic() + 5.0
+            while not n._alive("/other_ctrl") and time.monotonic() < t_end:
+                time.sleep(0.05)
+            assert n.trigger_activate() == TransitionCallbackReturn.FAILURE and not n.is_active
+        finally:
+            other.destroy_node()
+    finally:
+        n.destroy_node()
