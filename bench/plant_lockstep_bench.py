@@ -14,11 +14,13 @@ from pathlib import Path
 from afr_bench import procs
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+EXTRA_ENV = dict(kv.split("=", 1) for kv in os.environ.get("AFR_BENCH_EXTRA_ENV", "").split(",") if kv)
 
 
 def run(mode: str, seconds: float, domain: int, log_dir: Path) -> str:
     env = procs.ros_env(domain_id=domain)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.update(EXTRA_ENV)
     plant = procs.start_node(f"plant_{mode}", procs.resolve_executable("engine_plant_node", "engine_plant_node") +
                              ["--ros-args", "-p", f"mode:={mode}", "-p", f"duration_s:={seconds}"], log_dir, env=env)
     others = [

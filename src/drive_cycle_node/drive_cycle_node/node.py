@@ -179,8 +179,9 @@ def main(args=None) -> int:
         node = DriveCycleNode()
         executor = rclpy.executors.SingleThreadedExecutor()   # one executor: rclpy.spin_once(node) re-adds the
         executor.add_node(node)                               # node on every call (measured: ~0.5 ms a step)
+        node.create_timer(0.1, lambda: None)   # wake-up bound: spin_once(timeout) would build a timer per call
         while rclpy.ok() and not (node.done and node.exit_on_finish):
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once()
         if node.done:
             # let the reliable final messages go out before the participant disappears
             for _ in range(5):
