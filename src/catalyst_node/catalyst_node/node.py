@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         ex.add_node(node.node)
         node.node.get_logger().info(f"catalyst_node: afr_source={node.afr_source}, exclude_flags={node.exclude_flags}")
         while rclpy.ok():
-            ex.spin_once(timeout_sec=0.2)
+            ex.spin_once()   # no per-call timeout timer: at lockstep rates that costs ~0.2 ms a message
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     except ValueError as exc:

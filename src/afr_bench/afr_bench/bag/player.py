@@ -154,8 +154,9 @@ def main(argv: list[str] | None = None) -> int:
             resp = LockstepResponder(node, table, a.bag, a.at_end)
             print(f"[play] lockstep: answering /engine/state with {table.topics} "
                   f"(recorded steps {table.first_step}..{table.last_step})", flush=True)
+            node.create_timer(0.1, lambda: None)   # wake-up bound without a per-spin timeout timer
             while ok() and not resp.done:
-                ex.spin_once(timeout_sec=0.1)
+                ex.spin_once()
             print(f"[play] lockstep: {len(resp.answered)} steps answered, {resp.exact} exact commands, "
                   f"{resp.held} held, {resp.repeated} repeated requests, {resp.stale} stale ignored", flush=True)
         else:
