@@ -191,6 +191,10 @@ def main(args=None) -> int:
     except ValueError as exc:
         print(f"drive_cycle_node: {exc}", file=sys.stderr)
         rc = 2
+    except Exception:  # noqa: BLE001 - a signal inside a take raises RCLError/RuntimeError: a clean stop
+        if rclpy.ok():
+            raise
+        rc = 0
     finally:
         if node is not None:
             node.destroy_node()

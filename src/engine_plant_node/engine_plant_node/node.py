@@ -393,10 +393,10 @@ def main(argv: list[str] | None = None) -> int:
             except Exception:  # noqa: BLE001 - the context may already be gone; the summary is best effort
                 pass
         return 0
-    except Exception as e:  # rclpy raises RCLError when the context is shut down by a signal mid-spin
-        if "context is not valid" in str(e) or "rcl_shutdown already called" in str(e):
-            return 0
-        raise
+    except Exception:  # noqa: BLE001 - a signal landing inside a take/wait raises RCLError or RuntimeError
+        if rclpy.ok():     # only a real error while the context is alive is a crash
+            raise
+        return 0
     finally:
         if node is not None:
             node.destroy_node()
