@@ -1,0 +1,179 @@
+"""One closed-loop run on the distributed bench: every node its own OS process, lockstep, its own ROS domain.
+
+Processes (afr_bench.procs, the bench's ROS environment: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, Fast DDS
+profile, a ROS_DOMAIN_ID held exclusively for the run by ``domains``):
+    recorder      python -m afr_bench.bag.recorder <bag>   (MCAP, every bench topic)
+    catalyst      catalyst_node                            (appendix-D efficiencies on /catalyst/state)
+    <controller>  afr_controller_node (one active; optionally a standby tracking it)
+    drive_cycle   drive_cycle_node scenario:=...           (lockstep input node)
+    plant         engine_plant_node mode:=lockstep duration_s:=<run>   (started last: the recorder and the
+                  catalyst are matched before step 0, so the bag holds every step)
+The run ends when the plant reaches ``duration_s`` (exit 0) or the input node finishes its profile; any other
+process exit is a failure. Then the plant, the input node and the controllers are stopped, the recorder drains
+and closes the bag (recording.json gap report), and the rest are stopped.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+from afr_bench import procs
+
+from . import domains
+
+
+@dataclass
+class NodeLaunch:
+    name: str
+    cmd: list[str]
+
+
+@dataclass
+class RunOutcome:
+    ok: bool
+    bag: Path
+    wall_s: float
+    domain: int
+    message: str = ""
+    lossless: bool | None = None
+    logs: dict[str, Path] = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+
+def _params_args(params: dict) -> list[str]:
+    out: list[str] = []
+    for k, v in params.items():
+        if isinstance(v, bool):
+            s = "true" if v else "false"
+        elif isinstance(v, float):
+            s = repr(float(v))
+        else:
+            s = str(v)
+        out += ["-p", f"{k}:={s}"]
+    return out
+
+
+def node_cmd(pkg: str, exe: str, node_name: str, params: dict | None = None) -> list[str]:
+    return procs.resolve_executable(pkg, exe) + ["--ros-args", "-r", f"__node:={node_name}"] + \
+        _params_args(params or {})
+
+
+def controller_cmd(node_name: str, kind: str, autostart: str, config: Path | None, desired_afr: float) -> list[str]:
+    p = {"controller": kind, "autostart": autostart, "desired_afr": float(desired_afr)}
+    if config is not None:
+        p["config"] = str(config)
+    return node_cmd("afr_controller_node", "afr_controller_node", node_name, p)
+
+
+def recorder_cmd(bag: Path) -> list[str]:
+    return [sys.executable, "-m", "afr_bench.bag.recorder", str(bag), "--compression", "lz4"]
+
+
+def _wait_for_line(proc: procs.NodeProcess, needle: str, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if needle in proc.log_text():
+            return True
+        if not proc.running():
+            return False
+        time.sleep(0.1)
+    return False
+
+
+def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], drive: NodeLaunch,
+              plant_params: dict, timeout_s: float, during: Callable[[int, dict], str | None] | None = None,
+              discovery_s: float = 2.0) -> RunOutcome:
+    """Run one lockstep bench (see module docstring); ``bag`` must not exist yet.
+
+    ``during(domain, env)`` (optional) runs in this thread once the plant is started (e.g. a live controller
+    swap); a returned string is an error message and fails the run.
+    """
+    t0 = time.monotonic()
+    bag = Path(bag)
+    if bag.exists():
+        raise FileExistsError(f"{bag}: bag exists (remove it or choose another --out/--bags)")
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    with domains.domain() as dom:
+        env = procs.ros_env(domain_id=dom)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env.pop("ROS_STATIC_PEERS", None)
+        env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+        started: list[procs.NodeProcess] = []
+
+        def start(name: str, cmd: list[str]) -> procs.NodeProcess:
+            p = procs.start_node(name, cmd, log_dir, env=env)
+            started.append(p)
+            return p
+
+        outcome = RunOutcome(False, bag, 0.0, dom)
+        try:
+            rec = start("recorder", recorder_cmd(bag))
+            cat = start("catalyst", node_cmd("catalyst_node", "catalyst_node", "catalyst"))
+            ctrls = [start(c.name, c.cmd) for c in controllers]
+            drv = start(drive.name, drive.cmd)
+            if not _wait_for_line(rec, "[record] recording", 60.0):
+                outcome.message = f"recorder did not start ({procs.describe_exit(rec.poll())})"
+                return outcome
+            time.sleep(discovery_s)   # let the recorder and the catalyst match the other participants
+            plant = start("plant", node_cmd("engine_plant_node", "engine_plant_node", "engine_plant",
+                                            {"mode": "lockstep", **plant_params}))
+            err = during(dom, env) if during is not None else None
+            deadline = time.monotonic() + timeout_s
+            others = [cat, rec, *ctrls]
+            while True:
+                if err:
+                    outcome.message = err
+                    break
+                if plant.poll() is not None or drv.poll() is not None:
+                    done = [p for p in (plant, drv) if p.poll() is not None]
+                    bad = [p for p in done if p.poll() != 0]
+                    outcome.message = "; ".join(f"{p.name} {procs.describe_exit(p.poll())}" for p in bad)
+                    outcome.ok = not bad
+                    break
+                dead = [p for p in others if p.poll() is not None]
+                if dead:
+                    outcome.message = "; ".join(f"{p.name} died ({procs.describe_exit(p.poll())})" for p in dead)
+                    break
+                if time.monotonic() > deadline:
+                    outcome.message = f"timeout after {timeout_s:.0f} s"
+                    break
+                time.sleep(0.2)
+            # Orderly stop: inputs first (no new steps), then the recorder drains and closes the bag.
+            procs.stop_all([p for p in (plant, drv, *ctrls) if p.running()], timeout_s=10.0)
+            time.sleep(0.5)
+            rec.stop(timeout_s=60.0)
+            if not rec.exited_cleanly():
+                outcome.ok = False
+                outcome.message += f"; recorder {procs.describe_exit(rec.poll())}"
+            procs.stop_all([cat], timeout_s=5.0)
+            for p in (*ctrls, cat):
+                if not p.exited_cleanly():
+                    outcome.ok = False
+                    outcome.message += f"; {p.name} did not stop cleanly ({procs.describe_exit(p.poll())})"
+            m = re.search(r"watchdog activations (\d+)", plant.log_text())
+            outcome.extra["watchdog_activations"] = int(m.group(1)) if m else None
+            m = re.search(r"= ([0-9.]+)x real time", plant.log_text())
+            outcome.extra["real_time_factor"] = float(m.group(1)) if m else None
+            if outcome.extra["watchdog_activations"]:
+                # the plant injected open-loop fuel for a late controller: not a clean controller result
+                outcome.ok = False
+                outcome.message += f"; plant watchdog fired {outcome.extra['watchdog_activations']} time(s)"
+            rj = bag / "recording.json"
+            if rj.is_file():
+                try:
+                    outcome.lossless = bool(json.loads(rj.read_text()).get("lossless"))
+                except (ValueError, OSError):
+                    outcome.lossless = None
+        finally:
+            procs.stop_all(started, timeout_s=5.0)
+            outcome.logs = {p.name: p.log_path for p in started}
+            outcome.wall_s = time.monotonic() - t0
+        outcome.message = outcome.message.strip("; ")
+        return outcome

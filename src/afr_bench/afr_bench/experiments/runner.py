@@ -1,0 +1,267 @@
+"""``afr-bench experiments``: the thesis's controller comparison on the distributed bench (issue 7).
+
+    afr-bench experiments [--quick] [--out results] [--bags bags] [--only NAME ...] [--controllers C ...]
+                          [--jobs 2] [--report-only] [--no-figures]
+
+Each run (specs.expand) is one lockstep bench (bench.run_bench: plant, input node, controller, catalyst and
+recorder as OS processes, a ROS domain of its own), recorded to ``<bags>/<experiment>/[<test>/]<controller>/``.
+Independent runs go ``--jobs`` at a time (default 2, the machine's cores), longest first. Then, per test, the
+bags of all controllers go through ``afr_bench.report.build_report`` (figures + report.md + metrics.json under
+``<out>/<experiment>/<test>/``; metrics from afr_bench.metrics, fuel-cut and stall steps excluded), and the
+tables (tables.py, thesis values alongside) are written to ``<out>/tables.md`` and ``<out>/tables.csv``, with
+``<out>/runs.json`` (per run: ok, wall time, domain, lossless bag) and the suite's wall time.
+``--quick``: the CI subset (specs.quick_experiments), bags under ``<bags>/quick``. ``--report-only`` recomputes
+the tables from existing bags. Exit 0 when every run succeeded and every table could be built, 1 otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import shutil
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from datetime import datetime
+from pathlib import Path
+
+from . import bench, specs, tables
+
+
+def _repo_root() -> Path:
+    for p in Path(__file__).resolve().parents:
+        if (p / "docs" / "ARCHITECTURE.md").is_file():
+            return p
+    return Path.cwd()
+
+
+def _is_bag_dir(p: Path) -> bool:
+    return p.is_dir() and (any(p.glob("*.mcap")) or (p / "metadata.yaml").is_file() or not any(p.iterdir()))
+
+
+def run_timeout_s(duration_s: float) -> float:
+    """Generous wall-time limit of one run: 1.5x real time is well below the ~3.5-4x the bench makes."""
+    return duration_s / 1.5 + 180.0
+
+
+def execute_run(run: specs.RunSpec, bags_root: Path, out: Path) -> dict:
+    bag = run.bag_dir(bags_root)
+    if bag.exists():
+        if not _is_bag_dir(bag):
+            raise FileExistsError(f"{bag} exists and is not a bag directory; not overwriting")
+        shutil.rmtree(bag)
+    cfg = specs.write_controller_config(run.controller, out / "configs")
+    scenario = specs.resolve_scenario(run.test, out / "profiles")
+    ctrl = bench.NodeLaunch(run.controller.name, bench.controller_cmd(
+        "afr_controller", run.controller.kind, "activate", cfg, run.test.desired_afr))
+    drive = bench.NodeLaunch("drive_cycle", bench.node_cmd("drive_cycle_node", "drive_cycle_node", "drive_cycle", {
+        "scenario": scenario, "mode": "lockstep", **run.test.drive}))
+    log_dir = out / "logs" / run.key.replace("/", "__")
+    if log_dir.exists():
+        shutil.rmtree(log_dir)
+    o = bench.run_bench(bag, log_dir, controllers=[ctrl], drive=drive,
+                        plant_params={**run.test.plant, "duration_s": float(run.test.duration_s)},
+                        timeout_s=run_timeout_s(run.test.duration_s))
+    return {"key": run.key, "ok": o.ok, "bag": str(bag), "wall_s": round(o.wall_s, 2), "domain": o.domain,
+            "message": o.message, "lossless": o.lossless, "sim_s": run.test.duration_s, "logs": str(log_dir), **o.extra}
+
+
+def _progress(total: float, desc: str):
+    try:
+        from tqdm import tqdm
+
+        return tqdm(total=total, desc=desc, unit="sim-s", dynamic_ncols=True,
+                    bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim-s [{elapsed}<{remaining}] {postfix}")
+    except ImportError:   # pragma: no cover - tqdm is in the venv
+        class _P:
+            def update(self, n): pass
+            def set_postfix_str(self, s): print(s, flush=True)
+            def close(self): pass
+            def write(self, s): print(s, flush=True)
+        return _P()
+
+
+def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int) -> list[dict]:
+    runs = sorted(runs, key=lambda r: -r.test.duration_s)   # longest first: better packing on `jobs` workers
+    bar = _progress(sum(r.test.duration_s for r in runs), f"experiments ({len(runs)} runs, {jobs} at a time)")
+    results: list[dict] = []
+    running: dict[str, float] = {}
+    lock = threading.Lock()
+
+    def job(r: specs.RunSpec) -> dict:
+        with lock:
+            running[r.key] = time.monotonic()
+        try:
+            return execute_run(r, bags_root, out)
+        except Exception as exc:   # a broken run must not stop the suite; it is reported
+            return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
+                    "message": f"{type(exc).__name__}: {exc}", "lossless": None, "sim_s": r.test.duration_s}
+        finally:
+            with lock:
+                running.pop(r.key, None)
+
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.wait(2.0):
+            with lock:
+                now = time.monotonic()
+                s = ", ".join(f"{k} {now - t0:.0f}s" for k, t0 in running.items())
+            bar.set_postfix_str(f"running: {s}" if s else "")
+
+    th = threading.Thread(target=ticker, daemon=True)
+    th.start()
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as ex:
+            futs = {ex.submit(job, r): r for r in runs}
+            for f in as_completed(futs):
+                res = f.result()
+                results.append(res)
+                bar.update(res["sim_s"])
+                flag = "ok" if res["ok"] else f"FAILED: {res['message']}"
+                bar.write(f"[experiments] {res['key']}: {flag} ({res['wall_s']:.1f} s wall, domain "
+                          f"{res['domain']}, lossless bag: {res['lossless']})")
+    finally:
+        stop.set()
+        bar.close()
+    return results
+
+
+# ----------------------------------------------------------------------------------------------- tables
+def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, out: Path, figures: bool,
+                 run_status: dict[str, dict]) -> tuple[str, str, bool]:
+    """Reports per test (afr_bench.report) and the markdown/CSV tables. Returns (markdown, csv, complete)."""
+    from afr_bench import report
+
+    labels = {n: c.label for n, c in specs.CONTROLLERS.items()}
+    md: list[str] = []
+    records = []
+    complete = True
+    for e in experiments.values():
+        md += [f"## {e.title}", "", f"Thesis: {e.thesis_ref}.", ""]
+        for t in e.tests:
+            bags, names, status = [], [], {}
+            for c in e.controllers:
+                r = specs.RunSpec(e.name, t, specs.CONTROLLERS[c])
+                st = run_status.get(r.key)
+                bag = r.bag_dir(bags_root)
+                if st is not None and not st["ok"]:
+                    status[c] = st["message"] or "failed"
+                elif not (bag / "metadata.yaml").is_file():
+                    status[c] = "no bag"
+                else:
+                    bags.append(bag)
+                    names.append(c)
+            metrics = {c: None for c in e.controllers}
+            rep_dir = out / e.name / t.name
+            if bags:
+                disturbance = None if t.disturbance_s is None else str(t.disturbance_s)
+                try:
+                    _, rows = report.build_report(bags, rep_dir, names, t.desired_afr, "cylinder",
+                                                  disturbance or "none", t.window_s[0], t.window_s[1],
+                                                  figures=figures)
+                    metrics.update({n: r for n, r in zip(names, rows)})
+                except ValueError as exc:
+                    for n in names:
+                        status[n] = f"report: {exc}"
+            rows_t = tables.make_rows(metrics, labels, status)
+            complete &= all(r.metrics is not None for r in rows_t)
+            key = f"{e.name}/{t.name}" if len(e.tests) > 1 or e.kind == "cycle" else e.name
+            win = (f"window {t.window_s[0] if t.window_s[0] is not None else 'start'}–"
+                   f"{t.window_s[1] if t.window_s[1] is not None else 'end'} s")
+            md += [f"### {t.name} ({t.scenario}, {t.duration_s:g} s, desired AFR {t.desired_afr:g}, {win})", "",
+                   f"Mapping: {t.mapping}.", "", tables.markdown(rows_t, e.kind, key)]
+            if e.kind == "transient":
+                pairs = [("pid_tuned", "fuzzy_pid"), ("pid_tuned", "nn"), ("fuzzy_pid", "nn")]
+                pairs = [p for p in pairs if p[0] in metrics and p[1] in metrics]
+                if pairs:
+                    md += ["", tables.comparison_markdown(rows_t, pairs, t.desired_afr, labels)]
+            if bags:
+                md += [f"Figures and per-run report: `{rep_dir / 'report.md'}`", ""]
+            records += [(e.name, t.name, r) for r in rows_t]
+    return "\n".join(md) + "\n", tables.csv_text(records), complete
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="afr-bench experiments", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="CI subset: step test x 2 controllers + 120 s of 10-15 mode")
+    ap.add_argument("--out", type=Path, default=None, help="results directory (default results/ or results/quick/)")
+    ap.add_argument("--bags", type=Path, default=None, help="bag root (default <repo>/bags, quick: <repo>/bags/quick)")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help=f"experiments to run: {', '.join(specs.EXPERIMENTS)}")
+    ap.add_argument("--controllers", nargs="+", metavar="C", help=f"subset of {', '.join(specs.CONTROLLERS)}")
+    ap.add_argument("--all-controllers", action="store_true",
+                    help="drive cycles with all five controllers (default: the thesis's PID, fuzzy PID, NN)")
+    ap.add_argument("--jobs", type=int, default=2, help="runs in parallel (each on its own ROS domain; default 2)")
+    ap.add_argument("--report-only", action="store_true", help="only rebuild reports/tables from existing bags")
+    ap.add_argument("--no-figures", action="store_true", help="tables only")
+    a = ap.parse_args(argv)
+    root = _repo_root()
+    exps = specs.quick_experiments() if a.quick else dict(specs.EXPERIMENTS)
+    if a.all_controllers and "cycles" in exps and not a.quick:
+        c = exps["cycles"]
+        exps["cycles"] = specs.ExperimentSpec(c.name, c.title, c.thesis_ref, c.tests, specs.ALL_CONTROLLERS, c.kind)
+    if a.only:
+        unknown = [n for n in a.only if n not in exps]
+        if unknown:
+            print(f"experiments: unknown {unknown}; available: {', '.join(exps)}", file=sys.stderr)
+            return 2
+        exps = {n: exps[n] for n in a.only}
+    if a.controllers:
+        bad = [c for c in a.controllers if c not in specs.CONTROLLERS]
+        if bad:
+            print(f"experiments: unknown controller(s) {bad}; available: {', '.join(specs.CONTROLLERS)}",
+                  file=sys.stderr)
+            return 2
+        exps = {n: specs.ExperimentSpec(e.name, e.title, e.thesis_ref, e.tests,
+                                        tuple(c for c in e.controllers if c in a.controllers), e.kind)
+                for n, e in exps.items()}
+    out = (a.out or (root / "results" / ("quick" if a.quick else ""))).resolve()
+    bags_root = (a.bags or (root / "bags" / ("quick" if a.quick else ""))).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        specs.validate(exps)
+    except (ValueError, KeyError) as exc:
+        print(f"experiments: invalid experiment spec: {exc}", file=sys.stderr)
+        return 2
+    command = "afr-bench experiments " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
+    t0 = time.monotonic()
+    runs = specs.expand(exps)
+    status_path = out / "runs.json"
+    prev = json.loads(status_path.read_text()) if status_path.is_file() else {}
+    run_status: dict[str, dict] = dict(prev.get("runs", {})) if a.report_only else {}
+    if not a.report_only:
+        print(f"[experiments] {len(runs)} runs ({sum(r.test.duration_s for r in runs):.0f} simulated s), "
+              f"{a.jobs} at a time; bags under {bags_root}, results under {out}", flush=True)
+        for res in run_all(runs, bags_root, out, a.jobs):
+            run_status[res["key"]] = res
+    t_runs = time.monotonic() - t0
+    md, csv_txt, complete = build_tables(exps, bags_root, out, not a.no_figures, run_status)
+    wall = time.monotonic() - t0
+    ok_runs = all(s["ok"] for s in run_status.values()) if run_status else a.report_only
+    lossless = [s.get("lossless") for s in run_status.values()]
+    header = [f"# Experiment results ({'quick' if a.quick else 'full'} suite)", "",
+              f"- command: `{command.strip()}`", f"- finished: {datetime.now().isoformat(timespec='seconds')}",
+              f"- runs: {len(run_status)} ({sum(1 for s in run_status.values() if s['ok'])} ok), "
+              f"{a.jobs} in parallel, each on its own ROS domain; bags lossless: "
+              f"{sum(1 for x in lossless if x)}/{len(lossless)}",
+              (f"- wall time: runs {t_runs:.0f} s, total {wall:.0f} s" if not a.report_only else
+               f"- wall time of the recorded runs: {prev.get('wall_runs_s', 'n/a')} s (tables rebuilt)"),
+              "- metrics: afr_bench.metrics via afr_bench.report (in-cylinder AFR of /engine/state, fuel-cut and "
+              "stall steps excluded; output error integration = sum |λ − λ_d| · 0.01 s)", "", ""]
+    (out / "tables.md").write_text("\n".join(header) + md, encoding="utf-8")
+    (out / "tables.csv").write_text(csv_txt, encoding="utf-8")
+    if not a.report_only:
+        status_path.write_text(json.dumps({"command": command.strip(), "wall_runs_s": round(t_runs, 1),
+                                           "wall_total_s": round(wall, 1), "jobs": a.jobs, "runs": run_status},
+                                          indent=2), encoding="utf-8")
+    print(f"[experiments] tables: {out / 'tables.md'}, {out / 'tables.csv'}; wall time {wall:.0f} s", flush=True)
+    failed = [k for k, s in run_status.items() if not s["ok"]]
+    for k in failed:
+        print(f"[experiments] FAILED {k}: {run_status[k]['message']} (logs {run_status[k].get('logs')})",
+              file=sys.stderr)
+    return 0 if ok_runs and complete and not failed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

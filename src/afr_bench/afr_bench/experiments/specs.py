@@ -1,0 +1,268 @@
+"""What the experiments are: controllers, the thesis's tests, and the runs they expand to.
+
+Every run is one closed-loop lockstep run on the distributed bench (bench.py): a drive_cycle_node *scenario*
+(a name of ``drive_cycle_node.core.scenarios.make_scenario`` or a generated CSV profile), one controller node,
+plant parameters for a settled start, and the metrics window. Nothing here imports rclpy.
+
+Mappings to this plant (docs/RESULTS.md states them next to the numbers):
+- Settled start: dyno runs start at their first operating point (plant ``initial_speed_rpm: 0`` = the steady
+  speed for the first throttle/load; speed-mode runs at the held speed), so a run measures the controller and
+  not a start-up transient. The controller itself starts from its feed-forward (integrator 0); the metrics
+  window therefore starts after a settling pre-roll (``window_s``).
+- Sections 6.6.1-6.6.2: the Fig 6.26/6.27 profiles get a 5 s pre-roll (first throttle held) and the metrics are
+  taken over the 15 s thesis profile. At constant torque the reconstructed throttle cannot hold 80 N m at 11 deg
+  (488 rpm, misfire/stall region) nor 150 N m below ~26 deg, so the torque tests shift the *throttle* profile up
+  by a constant offset (shape and step sizes kept, load kept) until the first throttle holds the load at
+  >= 1500 rpm (the bench's low-speed protection limit): +7 deg (18 -> 28 -> 30.5 deg) at 80 N m and +10.5 deg
+  (26.5 -> 35.5 -> 39.5 deg) at 150 N m. Speed-mode tests need no shift (the dyno holds the speed).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+THESIS_PID_GAINS = {"kp": 0.0992, "ki_per_s": 0.4342, "kd_s": 0.00277}   # controller README: P=35.75, I=156.5, D=1
+CATALYST_AFR = 14.664      # thesis 6.6: best catalyst efficiency, desired AFR of the drive-cycle tests
+DEFAULT_AFR = 14.7
+PREROLL_S = 5.0            # settling pre-roll of the section 6.6 dyno tests
+
+
+# ------------------------------------------------------------------------------------------------ controllers
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller variant: node kind (pid|fuzzy_pid|nn) + the overrides of the shipped controllers.yaml."""
+
+    name: str                      # directory / column name
+    kind: str                      # afr_controller_node `controller` parameter
+    label: str                     # table header
+    pid_overrides: dict = field(default_factory=dict)
+
+    @property
+    def needs_config(self) -> bool:
+        return bool(self.pid_overrides)
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {c.name: c for c in (
+    ControllerSpec("no_feedback", "pid", "No feedback (FF only)", {"kp": 0.0, "ki_per_s": 0.0, "kd_s": 0.0}),
+    ControllerSpec("pid_thesis", "pid", "PID (thesis gains)", dict(THESIS_PID_GAINS)),
+    ControllerSpec("pid_tuned", "pid", "PID (tuned)"),
+    ControllerSpec("fuzzy_pid", "fuzzy_pid", "Fuzzy PID"),
+    ControllerSpec("nn", "nn", "NN"),
+)}
+ALL_CONTROLLERS = tuple(CONTROLLERS)
+THESIS_CYCLE_CONTROLLERS = ("pid_tuned", "fuzzy_pid", "nn")   # the columns of tables 6.7-6.9
+
+
+def shipped_controller_yaml() -> dict:
+    from afr_controller_node.core.params import load_yaml
+
+    return load_yaml(None)
+
+
+def controller_config(spec: ControllerSpec) -> dict | None:
+    """The full controllers.yaml content for ``spec`` (None = the shipped file unchanged)."""
+    if not spec.needs_config:
+        return None
+    cfg = copy.deepcopy(shipped_controller_yaml())
+    for k, v in spec.pid_overrides.items():
+        if k not in cfg["pid"]:
+            raise ValueError(f"pid_overrides: unknown pid parameter {k!r}")
+        cfg["pid"][k]["value"] = float(v)
+        cfg["pid"][k]["source"] = f"afr_bench.experiments: {spec.label}"
+    return cfg
+
+
+def write_controller_config(spec: ControllerSpec, directory: Path) -> Path | None:
+    cfg = controller_config(spec)
+    if cfg is None:
+        return None
+    directory.mkdir(parents=True, exist_ok=True)
+    p = directory / f"controllers_{spec.name}.yaml"
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------------- tests
+@dataclass(frozen=True)
+class TestSpec:
+    """One input profile of an experiment (one run per controller)."""
+
+    name: str                               # e.g. "step", "torque_100nm", "nedc"
+    scenario: str                           # drive_cycle_node scenario name, or "csv:<profile key>" (generated)
+    duration_s: float                       # simulated seconds of the profile
+    window_s: tuple[float | None, float | None] = (None, None)   # metrics window [s]
+    disturbance_s: float | None = None      # settling time reference [s]
+    desired_afr: float = DEFAULT_AFR
+    plant: dict = field(default_factory=dict)       # engine_plant_node parameters (settled start)
+    drive: dict = field(default_factory=dict)       # drive_cycle_node parameters (gear_strategy)
+    mapping: str = ""                       # how the thesis profile was mapped to this engine
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    name: str
+    title: str
+    thesis_ref: str
+    tests: tuple[TestSpec, ...]
+    controllers: tuple[str, ...]
+    kind: str                               # "step" | "transient" | "cycle": which table layout
+
+
+def _torque_start(throttle_deg: float, load_nm: float) -> dict:
+    return {"initial_speed_rpm": 0.0, "initial_throttle_deg": float(throttle_deg),
+            "initial_load_nm": float(load_nm), "dyno_mode": "torque"}
+
+
+def _speed_start(throttle_deg: float, rpm: float) -> dict:
+    return {"initial_speed_rpm": float(rpm), "initial_throttle_deg": float(throttle_deg), "dyno_mode": "speed"}
+
+
+# Generated CSV profiles of section 6.6: key -> (thesis profile, throttle offset [deg], load mode, value)
+SECTION_6_6 = {
+    "test1_80nm_small": ("fig6_26", 7.0, "torque", 80.0),
+    "test2_150nm_big": ("fig6_27", 10.5, "torque", 150.0),
+    "test3_2000rpm_small": ("fig6_26_speed", 0.0, "speed", 2000.0),
+    "test4_3000rpm_big": ("fig6_27_speed", 0.0, "speed", 3000.0),
+}
+
+
+def section_6_6_csv(key: str) -> str:
+    """CSV text of a section 6.6 test: the thesis profile (drive_cycle_node profiles) with the throttle offset
+    and a PREROLL_S hold of its first point (time_s, throttle_deg, load_torque_nm | speed_rpm)."""
+    from drive_cycle_node.core.profiles import VALIDATION_PROFILES
+
+    prof, offset, mode, value = SECTION_6_6[key]
+    p = VALIDATION_PROFILES[prof]
+    col = "load_torque_nm" if mode == "torque" else "speed_rpm"
+    if p.load_mode != mode or abs(p.load_value - value) > 1e-9:
+        raise ValueError(f"{key}: profile {prof} is {p.load_mode} {p.load_value}, expected {mode} {value}")
+    rows = [f"# {key}: {prof} + {offset:g} deg, {PREROLL_S:g} s pre-roll (afr_bench.experiments.specs)",
+            f"time_s,throttle_deg,{col}", f"0.0,{p.throttles_deg[0] + offset:.4f},{value:g}"]
+    for t, th in zip(p.times_s, p.throttles_deg):
+        rows.append(f"{t + PREROLL_S:.4f},{min(90.0, th + offset):.4f},{value:g}")
+    end = p.duration_s + PREROLL_S
+    if p.times_s[-1] + PREROLL_S < end:
+        rows.append(f"{end:.4f},{min(90.0, p.throttles_deg[-1] + offset):.4f},{value:g}")
+    return "\n".join(rows) + "\n"
+
+
+def _six_six_test(key: str) -> TestSpec:
+    from drive_cycle_node.core.profiles import VALIDATION_PROFILES
+
+    prof, offset, mode, value = SECTION_6_6[key]
+    p = VALIDATION_PROFILES[prof]
+    th0 = p.throttles_deg[0] + offset
+    plant = _torque_start(th0, value) if mode == "torque" else _speed_start(th0, value)
+    dur = p.duration_s + PREROLL_S
+    mapping = (f"{prof} throttle +{offset:g} deg ({p.throttles_deg[0]:g}->{th0:g} deg start)" if offset
+               else f"{prof} as in the thesis") + f", {PREROLL_S:g} s pre-roll"
+    return TestSpec(key, f"csv:{key}", dur, (PREROLL_S, dur), None, DEFAULT_AFR, plant, {}, mapping)
+
+
+def _cycle(name: str, duration_s: float, strategy: str) -> TestSpec:
+    return TestSpec(name, name, duration_s, (None, None), None, CATALYST_AFR, {}, {"gear_strategy": strategy},
+                    f"gear strategy {strategy} (thesis table {dict(nedc='6.6', ftp75='6.8', japan_10_15mode='6.10')[name]})")
+
+
+EXPERIMENTS: dict[str, ExperimentSpec] = {e.name: e for e in (
+    ExperimentSpec(
+        "step", "Step test of 5.3.3 (50 deg / 130 N m -> 15 deg / 60 N m at 20 s)", "table 5.3, Fig 6.24",
+        (TestSpec("step", "step_5_3_3", 40.0, (10.0, 40.0), 20.0, DEFAULT_AFR, _torque_start(50.0, 130.0), {},
+                  "as in the thesis; settled start at 50 deg / 130 N m"),),
+        ALL_CONTROLLERS, "step"),
+    ExperimentSpec(
+        "fig5_13", "Fig 5.13 throttle profile at constant torque 100 N m and constant speed 2500 rpm",
+        "tables 5.4, 5.5",
+        (TestSpec("torque_100nm", "fig5_13", 35.0, (5.0, 35.0), None, DEFAULT_AFR, _torque_start(20.0, 100.0), {},
+                  "reconstructed Fig 5.13 (20 -> 30 -> 20 deg); settled start at 20 deg / 100 N m"),
+         TestSpec("speed_2500rpm", "fig5_13_speed", 35.0, (5.0, 35.0), None, DEFAULT_AFR,
+                  _speed_start(20.0, 2500.0), {}, "reconstructed Fig 5.13 at 2500 rpm")),
+        ALL_CONTROLLERS, "transient"),
+    ExperimentSpec(
+        "section6_6", "The four tests of 6.6.1-6.6.2 (Figs 6.26/6.27 throttle profiles)", "Figs 6.28-6.31",
+        tuple(_six_six_test(k) for k in SECTION_6_6), ALL_CONTROLLERS, "transient"),
+    ExperimentSpec(
+        "cycles", "Drive cycles with the vehicle (table 4.2), desired AFR 14.664", "tables 6.7-6.9",
+        (_cycle("ftp75", 1874.0, "ftp75"), _cycle("nedc", 1180.0, "nedc"),
+         _cycle("japan_10_15mode", 660.0, "japan_10_15mode")),
+        THESIS_CYCLE_CONTROLLERS, "cycle"),
+)}
+
+
+def quick_experiments() -> dict[str, ExperimentSpec]:
+    """The CI subset: the step test with two controllers and a 120 s slice of the 10-15 mode cycle."""
+    step = EXPERIMENTS["step"]
+    cyc = _cycle("japan_10_15mode", 660.0, "japan_10_15mode")
+    sl = TestSpec("japan_10_15mode_120s", cyc.scenario, 120.0, (None, None), None, CATALYST_AFR, {}, cyc.drive,
+                  cyc.mapping + "; first 120 s only (quick)")
+    return {
+        "step": ExperimentSpec(step.name, step.title, step.thesis_ref, step.tests, ("pid_tuned", "fuzzy_pid"),
+                               "step"),
+        "cycles": ExperimentSpec("cycles", "10-15 mode, first 120 s (quick)", "tables 6.7-6.9 (slice)", (sl,),
+                                 ("pid_tuned", "nn"), "cycle"),
+    }
+
+
+# ----------------------------------------------------------------------------------------------------- runs
+@dataclass(frozen=True)
+class RunSpec:
+    experiment: str
+    test: TestSpec
+    controller: ControllerSpec
+
+    @property
+    def key(self) -> str:
+        return f"{self.experiment}/{self.test.name}/{self.controller.name}"
+
+    def bag_dir(self, bags_root: Path) -> Path:
+        """bags/<experiment>/<controller>/ (one test) or bags/<experiment>/<test>/<controller>/ (several)."""
+        exp = EXPERIMENTS.get(self.experiment)
+        multi = exp is not None and len(exp.tests) > 1
+        base = bags_root / self.experiment
+        return (base / self.test.name / self.controller.name) if multi else (base / self.controller.name)
+
+
+def expand(experiments: dict[str, ExperimentSpec], controllers: tuple[str, ...] | None = None) -> list[RunSpec]:
+    runs = []
+    for e in experiments.values():
+        for t in e.tests:
+            for c in e.controllers:
+                if controllers and c not in controllers:
+                    continue
+                runs.append(RunSpec(e.name, t, CONTROLLERS[c]))
+    return runs
+
+
+def resolve_scenario(test: TestSpec, profile_dir: Path) -> str:
+    """The drive_cycle_node ``scenario`` parameter for a test (generated CSVs are written to ``profile_dir``)."""
+    if test.scenario.startswith("csv:"):
+        key = test.scenario[4:]
+        profile_dir.mkdir(parents=True, exist_ok=True)
+        p = profile_dir / f"{key}.csv"
+        p.write_text(section_6_6_csv(key), encoding="utf-8")
+        return str(p.resolve())
+    return test.scenario
+
+
+def validate(experiments: dict[str, ExperimentSpec]) -> None:
+    """Every test maps to a drive_cycle_node scenario and every controller to a loadable configuration."""
+    import tempfile
+
+    from afr_controller_node.core import make_controller
+    from drive_cycle_node.core.scenarios import make_scenario
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for e in experiments.values():
+            for t in e.tests:
+                prof = make_scenario(resolve_scenario(t, Path(tmp)), gear_strategy=t.drive.get("gear_strategy"))
+                if not math.isclose(prof.duration_s, t.duration_s, rel_tol=0, abs_tol=0.51) and \
+                        prof.duration_s < t.duration_s:
+                    raise ValueError(f"{e.name}/{t.name}: profile lasts {prof.duration_s} s < {t.duration_s} s")
+            for c in e.controllers:
+                spec = CONTROLLERS[c]
+                make_controller(spec.kind, controller_config(spec))
