@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import brentq
 
 from . import layout as L
 from .manifold import RAD_S_TO_RPM, air_charge_kg, port_flow_kg_s
@@ -11,7 +12,7 @@ from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, spark_in
 
 
 def manifold_equilibrium_pa(P: np.ndarray, omega_rad_s: float, throttle_deg: float) -> float:
-    """Manifold pressure where throttle + bypass flow equals port flow (bisection; the residual is monotone).
+    """Manifold pressure where throttle + bypass flow equals port flow (the residual is monotone in p).
 
     Includes the IAC dashpot below the idle throttle position (as the kernel does); the idle-floor trim is zero
     in a steady state above the floor.
@@ -27,13 +28,7 @@ def manifold_equilibrium_pa(P: np.ndarray, omega_rad_s: float, throttle_deg: flo
         return hi
     if f(lo) <= 0.0:
         return lo
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if f(mid) > 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return brentq(f, lo, hi, xtol=1e-9, rtol=1e-14)
 
 
 def initial_vectors(P: np.ndarray, omega_rad_s: float, throttle_deg: float | None, p_man_pa: float | None,

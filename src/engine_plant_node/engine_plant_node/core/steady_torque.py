@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import brentq
 
 from . import layout as L
 from .manifold import RAD_S_TO_RPM, air_charge_kg, port_flow_kg_s
@@ -32,7 +33,7 @@ def steady_speed_rpm(P: np.ndarray, throttle_deg: float, load_nm: float = 0.0, l
                      hi_rpm: float = 6000.0) -> float:
     """Speed where brake torque equals ``load_nm`` at this throttle on the stable (falling-torque) branch [rpm].
 
-    The torque peak is located on a 50 rpm grid, then the crossing above it is bisected. Returns hi_rpm when the
+    The torque peak is located on a 50 rpm grid, then the crossing above it is solved (brentq). Returns hi_rpm when the
     engine out-pulls the load everywhere; raises ValueError when the load exceeds the torque at every speed.
     """
     f = lambda n: steady_brake_torque_nm(P, n, throttle_deg) - load_nm  # noqa: E731
@@ -44,14 +45,7 @@ def steady_speed_rpm(P: np.ndarray, throttle_deg: float, load_nm: float = 0.0, l
                          f"({load_nm + vals[i]:.1f} N m at best)")
     if vals[-1] >= 0.0:
         return hi_rpm
-    lo, hi = float(grid[i]), float(grid[-1])
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if f(mid) > 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return brentq(f, float(grid[i]), float(grid[-1]), xtol=1e-6)
 
 
 def no_load_speed_rpm(P: np.ndarray, throttle_deg: float, lo_rpm: float = 400.0, hi_rpm: float = 6000.0) -> float:
