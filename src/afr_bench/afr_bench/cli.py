@@ -4,7 +4,8 @@
     afr-bench up <scenario.yaml> [--duration S]            bring up a scenario (one OS process per node)
     afr-bench topics [--wait S]                            topics and types seen on the graph
     afr-bench echo <topic> [--count N] [--field a.b]       print messages of a topic
-    afr-bench record | play | reindex | report | switch    (provided by other modules; dispatched lazily)
+    afr-bench record | play | reindex | report | switch | tune | train | experiments | demo
+                                                          (provided by other modules; dispatched lazily)
 
 Every process it starts gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless ``AFR_HIL_MULTI_HOST=1``
 (see README "Several hosts"). Exit codes: a child's exit code is passed through (signal N -> 128 + N);
@@ -35,6 +36,10 @@ _DELEGATED = {
     "reindex": ("afr_bench.bag.reindex:main", "rebuild a bag's metadata/index"),
     "report": ("afr_bench.report:main", "write a run report from a bag"),
     "switch": ("afr_controller_node.switch:main", "switch the active AFR controller live"),
+    "tune": ("afr_controller_node.core.tune:main", "tune the PID / fuzzy gains on the 5.3.3 step test"),
+    "train": ("afr_controller_node.core.train:main", "train the NN controller (reproduces the shipped weights)"),
+    "experiments": ("afr_bench.experiments.runner:main", "run the thesis's controller comparison (tables)"),
+    "demo": ("afr_bench.experiments.demo:main", "closed-loop drive-cycle demo with a live swap and a report"),
 }
 
 
