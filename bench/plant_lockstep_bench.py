@@ -42,9 +42,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--lockstep-s", type=float, default=120.0)
     ap.add_argument("--realtime-s", type=float, default=300.0)
-    ap.add_argument("--domain", type=int, default=60 + os.getpid() % 40, help="ROS_DOMAIN_ID (default: from the pid)")
+    ap.add_argument("--domain", type=int, default=0,
+                    help="ROS_DOMAIN_ID (default: an exclusive one from the lock-file allocator the tests use)")
     a = ap.parse_args()
     log_dir = Path(tempfile.mkdtemp(prefix="afr_bench_"))
+    if a.domain == 0:   # hold an exclusive domain for the whole benchmark (never collide with tests/runs)
+        from afr_bench.experiments.domains import acquire
+        a.domain, _lock_fd = acquire()
     if a.lockstep_s > 0:
         s = run("lockstep", a.lockstep_s, a.domain, log_dir)
         m = re.search(r"= ([0-9.]+)x real time", s)
