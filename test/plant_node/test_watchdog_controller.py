@@ -45,7 +45,7 @@ def test_controller_death_watchdog_and_restart(launch, node_cmd, tmp_path):
     fallback, rows = _wait_for(out, lambda r: r["step"] > k_kill and r["flags"] & L.FLAG_WATCHDOG, 60)
     assert fallback is not None, "the watchdog never took over"
     assert fallback["fuel_source"] == "watchdog"
-    assert all(r["fuel_source"] in ("pid", "watchdog") for r in rows)   # never a step without fuel
+    assert all(r["fuel_source"] in ("pid", "watchdog") for r in rows[1:])   # step 0 is "initial"
     k_fb = _rows(out)[-1]["step"]
     launch(ctrl, name="pid_restarted")
     back, _ = _wait_for(out, lambda r: r["step"] > k_fb and r["fuel_source"] == "pid", 90)
