@@ -1,6 +1,6 @@
 """``afr-bench experiments``: the thesis's controller comparison on the distributed bench (issue 7).
 
-    afr-bench experiments [--quick] [--out results] [--bags bags] [--only NAME ...] [--controllers C ...]
+    afr-bench experiments [--quick] [--out out/experiments] [--bags bags] [--only NAME ...] [--controllers C ...]
                           [--jobs 2] [--report-only] [--no-figures]
 
 Each run (specs.expand) is one lockstep bench (bench.run_bench: plant, input node, controller, catalyst and
@@ -186,7 +186,7 @@ def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="afr-bench experiments", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="CI subset: step test x 2 controllers + 120 s of 10-15 mode")
-    ap.add_argument("--out", type=Path, default=None, help="results directory (default results/ or results/quick/)")
+    ap.add_argument("--out", type=Path, default=None, help="results directory (default out/experiments/, quick: out/experiments/quick/)")
     ap.add_argument("--bags", type=Path, default=None, help="bag root (default <repo>/bags, quick: <repo>/bags/quick)")
     ap.add_argument("--only", nargs="+", metavar="NAME", help=f"experiments to run: {', '.join(specs.EXPERIMENTS)}")
     ap.add_argument("--controllers", nargs="+", metavar="C", help=f"subset of {', '.join(specs.CONTROLLERS)}")
@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         exps = {n: specs.ExperimentSpec(e.name, e.title, e.thesis_ref, e.tests,
                                         tuple(c for c in e.controllers if c in a.controllers), e.kind)
                 for n, e in exps.items()}
-    out = (a.out or (root / "results" / ("quick" if a.quick else ""))).resolve()
+    out = (a.out or (root / "out" / "experiments" / ("quick" if a.quick else ""))).resolve()
     bags_root = (a.bags or (root / "bags" / ("quick" if a.quick else ""))).resolve()
     out.mkdir(parents=True, exist_ok=True)
     try:

@@ -165,7 +165,9 @@ def _six_six_test(key: str) -> TestSpec:
 
 
 def _cycle(name: str, duration_s: float, strategy: str) -> TestSpec:
-    return TestSpec(name, name, duration_s, (None, None), None, CATALYST_AFR, {}, {"gear_strategy": strategy},
+    # window from 1 s: the plant's step-0 state has no combustion yet (AFR 0) and step 0 is the start-up
+    # watchdog step (bench.py)
+    return TestSpec(name, name, duration_s, (1.0, None), None, CATALYST_AFR, {}, {"gear_strategy": strategy},
                     f"gear strategy {strategy} (thesis table {dict(nedc='6.6', ftp75='6.8', japan_10_15mode='6.10')[name]})")
 
 
@@ -198,7 +200,7 @@ def quick_experiments() -> dict[str, ExperimentSpec]:
     """The CI subset: the step test with two controllers and a 120 s slice of the 10-15 mode cycle."""
     step = EXPERIMENTS["step"]
     cyc = _cycle("japan_10_15mode", 660.0, "japan_10_15mode")
-    sl = TestSpec("japan_10_15mode_120s", cyc.scenario, 120.0, (None, None), None, CATALYST_AFR, {}, cyc.drive,
+    sl = TestSpec("japan_10_15mode_120s", cyc.scenario, 120.0, (1.0, None), None, CATALYST_AFR, {}, cyc.drive,
                   cyc.mapping + "; first 120 s only (quick)")
     return {
         "step": ExperimentSpec(step.name, step.title, step.thesis_ref, step.tests, ("pid_tuned", "fuzzy_pid"),

@@ -1,0 +1,92 @@
+"""Experiment specs: every experiment maps to an existing drive_cycle_node scenario and a loadable controller
+configuration, the plant mappings hold the operating points they claim, and the demo scenario is consistent.
+
+Success means `afr-bench experiments` cannot fail on a typo in a scenario/controller name, the "no feedback"
+controller really has no feedback, and the 6.6 throttle shifts are needed (unshifted: stall region) and enough.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from afr_bench.experiments import specs
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_all_experiments_resolve():
+    specs.validate(specs.EXPERIMENTS)          # raises on an unknown scenario/controller or a short profile
+    specs.validate(specs.quick_experiments())
+    names = {t.scenario for e in specs.EXPERIMENTS.values() for t in e.tests}
+    assert {"step_5_3_3", "fig5_13", "fig5_13_speed", "nedc", "ftp75", "japan_10_15mode"} <= names
+    assert set(specs.EXPERIMENTS["step"].controllers) == set(specs.CONTROLLERS)
+
+
+def test_controller_variants():
+    from afr_controller_node.core import make_controller
+
+    nf = make_controller("pid", specs.controller_config(specs.CONTROLLERS["no_feedback"]))
+    assert (nf.params.kp, nf.params.ki_per_s, nf.params.kd_s) == (0.0, 0.0, 0.0)
+    cfg = specs.controller_config(specs.CONTROLLERS["pid_thesis"])
+    assert cfg["pid"]["kp"]["value"] == pytest.approx(0.0992) and cfg["pid"]["ki_per_s"]["value"] == pytest.approx(0.4342)
+    assert specs.controller_config(specs.CONTROLLERS["pid_tuned"]) is None    # shipped file, tuned gains
+
+
+def test_no_feedback_ignores_the_lambda_sensor():
+    from afr_controller_node.core import make_controller
+    from engine_plant_node.core import Sensors
+
+    c = make_controller("pid", specs.controller_config(specs.CONTROLLERS["no_feedback"]))
+    base = dict(omega_rad_s=200.0, p_man_pa=60e3, t_man_k=300.0, maf_kg_s=0.02, throttle_deg=20.0, time_s=0.0)
+    lean = [c.step(Sensors(lambda_sensor=1.2, **base), 0.01) for _ in range(20)]
+    c.reset()
+    rich = [c.step(Sensors(lambda_sensor=0.9, **base), 0.01) for _ in range(20)]
+    assert lean[-1] == pytest.approx(rich[-1], rel=1e-12)
+
+
+def test_bag_layout():
+    r = specs.expand({"step": specs.EXPERIMENTS["step"]})[0]
+    assert r.bag_dir(Path("bags")) == Path("bags/step") / r.controller.name
+    r6 = specs.expand({"section6_6": specs.EXPERIMENTS["section6_6"]})[0]
+    assert r6.bag_dir(Path("bags")) == Path("bags/section6_6") / r6.test.name / r6.controller.name
+
+
+def test_section_6_6_mapping_holds_the_load():
+    from engine_plant_node.core import load_engine_params, packed
+    from engine_plant_node.core.steady_torque import steady_speed_rpm
+
+    P = packed(load_engine_params())
+    for key, (prof, offset, mode, value) in specs.SECTION_6_6.items():
+        if mode != "torque":
+            assert offset == 0.0
+            continue
+        from drive_cycle_node.core.profiles import VALIDATION_PROFILES
+        th0 = VALIDATION_PROFILES[prof].throttles_deg[0]
+        try:
+            unshifted = steady_speed_rpm(P, th0, value)
+        except ValueError:
+            unshifted = 0.0                    # the load exceeds the torque at every speed
+        assert unshifted < 1500.0, f"{key}: shift not needed"
+        assert steady_speed_rpm(P, th0 + offset, value) >= 1450.0, f"{key}: shifted start cannot hold the load"
+
+
+def test_section_6_6_csv_is_a_drive_cycle_scenario(tmp_path):
+    from drive_cycle_node.core.scenarios import make_scenario
+
+    t = next(t for t in specs.EXPERIMENTS["section6_6"].tests if t.name == "test1_80nm_small")
+    prof = make_scenario(specs.resolve_scenario(t, tmp_path))
+    assert prof.duration_s == pytest.approx(20.0)
+    assert prof.command(0, 0.0).throttle_deg == pytest.approx(18.0)        # 11 + 7 deg, held in the pre-roll
+    assert prof.command(0, 9.0).throttle_deg == pytest.approx(28.0)        # 21 + 7 deg at thesis t = 4 s
+    assert prof.command(0, 9.0).load_torque_nm == pytest.approx(80.0)
+
+
+def test_demo_scenario():
+    from afr_bench.experiments.demo import load_demo
+
+    d = load_demo(REPO / "scenarios" / "demo_cycle.yaml")
+    assert d["drive"]["scenario"] == "ece15" and d["plant"]["mode"] == "lockstep"
+    assert d["at_step"] * 0.01 == pytest.approx(d["plant"]["duration_s"] / 2)   # swap halfway
+    kinds = {n.name: n.parameters["controller"] for n in d["controllers"]}
+    assert kinds[d["active"]] == "pid" and kinds[d["target"]] in ("fuzzy_pid", "nn")
