@@ -63,6 +63,13 @@ def execute_run(run: specs.RunSpec, bags_root: Path, out: Path) -> dict:
     o = bench.run_bench(bag, log_dir, controllers=[ctrl], drive=drive,
                         plant_params={**run.test.plant, "duration_s": float(run.test.duration_s)},
                         timeout_s=run_timeout_s(run.test.duration_s))
+    if o.ok and (bag / "metadata.yaml").is_file():
+        # decode the bag now (cached next to it) while the other runs continue: the tables later need no pass
+        from . import rundata
+        try:
+            rundata.load_run(bag)
+        except (ValueError, OSError):
+            pass
     return {"key": run.key, "ok": o.ok, "bag": str(bag), "wall_s": round(o.wall_s, 2), "domain": o.domain,
             "message": o.message, "lossless": o.lossless, "sim_s": run.test.duration_s, "logs": str(log_dir), **o.extra}
 
@@ -129,19 +136,49 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int) ->
 
 
 # ----------------------------------------------------------------------------------------------- tables
-def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, out: Path, figures: bool,
-                 run_status: dict[str, dict]) -> tuple[str, str, bool]:
-    """Reports per test (afr_bench.report) and the markdown/CSV tables. Returns (markdown, csv, complete)."""
+def _load(args):
+    from . import rundata
+
+    bag, name = args
+    try:
+        run = rundata.load_run(Path(bag), name)
+        return run, rundata.watchdog_steps(run), ""
+    except (ValueError, OSError) as exc:
+        return None, 0, f"{type(exc).__name__}: {exc}"
+
+
+def write_test_report(runs, rep_dir: Path, t: specs.TestSpec, figures: bool):
+    """Metrics (afr_bench.report.run_metrics -> afr_bench.metrics) and figures (report.make_figures) of one
+    test, all controllers overlaid; report.md + metrics.json as `afr-bench report` writes them."""
+    from afr_bench import metrics as M
     from afr_bench import report
 
+    rep_dir.mkdir(parents=True, exist_ok=True)
+    ts, te = t.window_s
+    rows = [report.run_metrics(r, t.desired_afr, "cylinder", t.disturbance_s, ts, te, False) for r in runs]
+    files = report.make_figures(runs, rep_dir, t.desired_afr, "cylinder") if figures else []
+    lines = [f"# {t.name}: {', '.join(r.name for r in runs)}", "",
+             *[f"- `{r.name}`: bag `{r.bag}`, controller `{r.controller or '?'}`, {r.state['step'].size} steps, "
+               f"catalyst: {r.catalyst_source or 'n/a'}" for r in runs],
+             f"- AFR: in-cylinder; target {t.desired_afr:g}; window [{ts if ts is not None else 'start'}, "
+             f"{te if te is not None else 'end'}] s; disturbance {t.disturbance_s}; fuel-cut/stall steps excluded",
+             "", M.markdown_table(rows), *([""] + [f"![{p.stem}]({p.name})" for p in files])]
+    (rep_dir / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (rep_dir / "metrics.json").write_text(json.dumps(report._jsonable([r.as_dict() for r in rows]), indent=2),
+                                          encoding="utf-8")
+    return rows
+
+
+def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, out: Path, figures: bool,
+                 run_status: dict[str, dict], jobs: int = 2) -> tuple[str, str, bool]:
+    """Reports per test and the markdown/CSV tables. Returns (markdown, csv, complete)."""
+    from concurrent.futures import ProcessPoolExecutor
+
     labels = {n: c.label for n, c in specs.CONTROLLERS.items()}
-    md: list[str] = []
-    records = []
-    complete = True
+    plan = []   # (experiment, test, {controller: bag or None}, {controller: status})
     for e in experiments.values():
-        md += [f"## {e.title}", "", f"Thesis: {e.thesis_ref}.", ""]
         for t in e.tests:
-            bags, names, status = [], [], {}
+            bags, status = {}, {}
             for c in e.controllers:
                 r = specs.RunSpec(e.name, t, specs.CONTROLLERS[c])
                 st = run_status.get(r.key)
@@ -151,35 +188,55 @@ def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, 
                 elif not (bag / "metadata.yaml").is_file():
                     status[c] = "no bag"
                 else:
-                    bags.append(bag)
-                    names.append(c)
-            metrics = {c: None for c in e.controllers}
-            rep_dir = out / e.name / t.name
-            if bags:
-                disturbance = None if t.disturbance_s is None else str(t.disturbance_s)
-                try:
-                    _, rows = report.build_report(bags, rep_dir, names, t.desired_afr, "cylinder",
-                                                  disturbance or "none", t.window_s[0], t.window_s[1],
-                                                  figures=figures)
-                    metrics.update({n: r for n, r in zip(names, rows)})
-                except ValueError as exc:
-                    for n in names:
-                        status[n] = f"report: {exc}"
-            rows_t = tables.make_rows(metrics, labels, status)
-            complete &= all(r.metrics is not None for r in rows_t)
-            key = f"{e.name}/{t.name}" if len(e.tests) > 1 or e.kind == "cycle" else e.name
-            win = (f"window {t.window_s[0] if t.window_s[0] is not None else 'start'}–"
-                   f"{t.window_s[1] if t.window_s[1] is not None else 'end'} s")
-            md += [f"### {t.name} ({t.scenario}, {t.duration_s:g} s, desired AFR {t.desired_afr:g}, {win})", "",
-                   f"Mapping: {t.mapping}.", "", tables.markdown(rows_t, e.kind, key)]
-            if e.kind == "transient":
-                pairs = [("pid_tuned", "fuzzy_pid"), ("pid_tuned", "nn"), ("fuzzy_pid", "nn")]
-                pairs = [p for p in pairs if p[0] in metrics and p[1] in metrics]
-                if pairs:
-                    md += ["", tables.comparison_markdown(rows_t, pairs, t.desired_afr, labels)]
-            if bags:
-                md += [f"Figures and per-run report: `{rep_dir / 'report.md'}`", ""]
-            records += [(e.name, t.name, r) for r in rows_t]
+                    bags[c] = bag
+            plan.append((e, t, bags, status))
+    todo = [(str(b), c) for _, _, bags, _ in plan for c, b in bags.items()]
+    loaded = {}
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:   # bag decoding is CPU-bound pure Python
+        for (b, c), res in zip(todo, ex.map(_load, todo)):
+            loaded[b] = res
+    md: list[str] = []
+    records = []
+    complete = True
+    current = None
+    for e, t, bags, status in plan:
+        if e.name != current:
+            md += [f"## {e.title}", "", f"Thesis: {e.thesis_ref}.", ""]
+            current = e.name
+        runs, notes = [], []
+        for c, b in bags.items():
+            run, wd, err = loaded[str(b)]
+            if run is None:
+                status[c] = err
+                continue
+            if wd:
+                notes.append(f"{labels.get(c, c)}: {wd} step(s) on the plant's watchdog fuel after 1 s")
+            runs.append(run)
+        metrics = {c: None for c in e.controllers}
+        rep_dir = out / e.name / t.name
+        if runs:
+            try:
+                rows = write_test_report(runs, rep_dir, t, figures)
+                metrics.update({r.name: m for r, m in zip(runs, rows)})
+            except ValueError as exc:
+                for r in runs:
+                    status[r.name] = f"report: {exc}"
+        rows_t = tables.make_rows(metrics, labels, status)
+        complete &= all(r.metrics is not None for r in rows_t)
+        key = f"{e.name}/{t.name}" if len(e.tests) > 1 or e.kind == "cycle" else e.name
+        win = (f"window {t.window_s[0] if t.window_s[0] is not None else 'start'}–"
+               f"{t.window_s[1] if t.window_s[1] is not None else 'end'} s")
+        md += [f"### {t.name} ({t.scenario}, {t.duration_s:g} s, desired AFR {t.desired_afr:g}, {win})", "",
+               f"Mapping: {t.mapping}.", "", tables.markdown(rows_t, e.kind, key)]
+        md += [f"- note: {n}" for n in notes]
+        if e.kind == "transient":
+            pairs = [("pid_tuned", "fuzzy_pid"), ("pid_tuned", "nn"), ("fuzzy_pid", "nn")]
+            pairs = [p for p in pairs if p[0] in metrics and p[1] in metrics]
+            if pairs:
+                md += ["", tables.comparison_markdown(rows_t, pairs, t.desired_afr, labels)]
+        if runs:
+            md += [f"Figures and per-test report: `{rep_dir / 'report.md'}`", ""]
+        records += [(e.name, t.name, r) for r in rows_t]
     return "\n".join(md) + "\n", tables.csv_text(records), complete
 
 
@@ -236,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         for res in run_all(runs, bags_root, out, a.jobs):
             run_status[res["key"]] = res
     t_runs = time.monotonic() - t0
-    md, csv_txt, complete = build_tables(exps, bags_root, out, not a.no_figures, run_status)
+    md, csv_txt, complete = build_tables(exps, bags_root, out, not a.no_figures, run_status, a.jobs)
     wall = time.monotonic() - t0
     ok_runs = all(s["ok"] for s in run_status.values()) if run_status else a.report_only
     lossless = [s.get("lossless") for s in run_status.values()]
