@@ -130,3 +130,12 @@ def test_calibration_reproduces_yaml(params):
     assert c.manifold.ve_peak_factor == pytest.approx(params.manifold.ve_peak_factor, abs=1e-4)
     assert c.manifold.ve_peak_speed_rpm == pytest.approx(params.manifold.ve_peak_speed_rpm, abs=0.5)
     assert c.manifold.ve_curv_low_per_krpm2 == pytest.approx(params.manifold.ve_curv_low_per_krpm2, abs=1e-4)
+
+
+def test_settled_start_outputs_are_consistent(params):
+    """Before the first step the outputs describe the settled start: lambda 1 means AFR = AFR_s (not 0), and the
+    fuel flows are the stoichiometric ones for the port air."""
+    sim = EngineSim(params, speed_rpm=1500.0, throttle_deg=20.0)
+    o = sim._batch.O[0]
+    assert o[L.O_AFRCYL] == pytest.approx(params.fuel.afr_stoich)
+    assert o[L.O_MDOT_CYL] == pytest.approx(o[L.O_MDOT_PORT] / params.fuel.afr_stoich)

@@ -204,7 +204,10 @@ class EngineBatch:
             o[L.O_MDOT_TH] = o[L.O_MDOT_PORT] = port_flow_kg_s(x[L.S_PMAN], x[L.S_OMEGA], self.P)
             o[L.O_LAMSENS] = min(max(x[L.S_LAMLAG], self.P[L.P_LAM_MIN]), self.P[L.P_LAM_MAX])
             o[L.O_LAMCYL] = x[L.S_LAMLAG]
+            o[L.O_AFRCYL] = x[L.S_LAMLAG] * self.P[L.P_AFR_S]
             o[L.O_FILM] = x[L.S_FILM]
+            o[L.O_MDOT_INJ] = o[L.O_MDOT_CYL] = o[L.O_FUEL_CMD] = (o[L.O_MDOT_PORT] / (self.P[L.P_AFR_S]
+                                                                                   * x[L.S_LAMLAG]))
 
     @property
     def n(self) -> int:
