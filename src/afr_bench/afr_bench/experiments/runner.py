@@ -89,7 +89,8 @@ def _progress(total: float, desc: str):
         return _P()
 
 
-def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int) -> list[dict]:
+def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
+            on_result=None) -> list[dict]:
     runs = sorted(runs, key=lambda r: -r.test.duration_s)   # longest first: better packing on `jobs` workers
     bar = _progress(sum(r.test.duration_s for r in runs), f"experiments ({len(runs)} runs, {jobs} at a time)")
     results: list[dict] = []
@@ -125,6 +126,8 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int) ->
             for f in as_completed(futs):
                 res = f.result()
                 results.append(res)
+                if on_result is not None:
+                    on_result(res)
                 bar.update(res["sim_s"])
                 flag = "ok" if res["ok"] else f"FAILED: {res['message']}"
                 bar.write(f"[experiments] {res['key']}: {flag} ({res['wall_s']:.1f} s wall, domain "
@@ -290,7 +293,13 @@ def main(argv: list[str] | None = None) -> int:
     if not a.report_only:
         print(f"[experiments] {len(runs)} runs ({sum(r.test.duration_s for r in runs):.0f} simulated s), "
               f"{a.jobs} at a time; bags under {bags_root}, results under {out}", flush=True)
-        for res in run_all(runs, bags_root, out, a.jobs):
+        def partial(res):   # runs.json after every run: an interrupted suite keeps what it measured
+            run_status[res["key"]] = res
+            status_path.write_text(json.dumps({"command": command.strip(), "partial": True, "jobs": a.jobs,
+                                               "wall_runs_s": round(time.monotonic() - t0, 1),
+                                               "runs": run_status}, indent=2), encoding="utf-8")
+
+        for res in run_all(runs, bags_root, out, a.jobs, partial):
             run_status[res["key"]] = res
     t_runs = time.monotonic() - t0
     md, csv_txt, complete = build_tables(exps, bags_root, out, not a.no_figures, run_status, a.jobs)
