@@ -86,6 +86,28 @@ def _wait_for_line(proc: procs.NodeProcess, needle: str, timeout_s: float) -> bo
     return False
 
 
+def _bag_bytes(bag: Path) -> int:
+    return sum(p.stat().st_size for p in bag.glob("*.mcap")) if bag.is_dir() else 0
+
+
+def _wait_recorder_idle(bag: Path, quiet_s: float = 2.5, limit_s: float = 60.0) -> None:
+    """Wait until the bag stops growing for ``quiet_s`` (the recorder has taken what it still holds).
+
+    Under load the recorder lags the lockstep by up to a few seconds; a SIGINT while it lags lost the last
+    ~2.5 s of one run (bags/fig5_13/speed_2500rpm/no_feedback of the first full suite). The recorder closes a
+    chunk at least every second (--flush-interval-s 1), so a busy recorder keeps the file growing.
+    """
+    end = time.monotonic() + limit_s
+    last, t_change = _bag_bytes(bag), time.monotonic()
+    while time.monotonic() < end:
+        time.sleep(0.25)
+        n = _bag_bytes(bag)
+        if n != last:
+            last, t_change = n, time.monotonic()
+        elif time.monotonic() - t_change >= quiet_s:
+            return
+
+
 def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], drive: NodeLaunch,
               plant_params: dict, timeout_s: float, during: Callable[[int, dict], str | None] | None = None,
               discovery_s: float = 2.0) -> RunOutcome:
@@ -150,7 +172,7 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                 time.sleep(0.2)
             # Orderly stop: inputs first (no new steps), then the recorder drains and closes the bag.
             procs.stop_all([p for p in (plant, drv, *ctrls) if p.running()], timeout_s=10.0)
-            time.sleep(0.5)
+            _wait_recorder_idle(bag)
             rec.stop(timeout_s=60.0)
             if not rec.exited_cleanly():
                 outcome.ok = False

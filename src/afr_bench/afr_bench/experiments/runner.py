@@ -150,6 +150,16 @@ def _load(args):
         return None, 0, f"{type(exc).__name__}: {exc}"
 
 
+def window_coverage(run, t: specs.TestSpec, dt_s: float = 0.01) -> float:
+    """Fraction of the metrics window's control steps present in the bag's /engine/state."""
+    import numpy as np
+
+    ts = t.window_s[0] if t.window_s[0] is not None else 0.0
+    te = t.window_s[1] if t.window_s[1] is not None else t.duration_s
+    want = np.arange(int(round(ts / dt_s)), int(round(te / dt_s)) + 1)
+    return float(np.isin(want, run.state["step"].astype(np.int64)).mean())
+
+
 def write_test_report(runs, rep_dir: Path, t: specs.TestSpec, figures: bool):
     """Metrics (afr_bench.report.run_metrics -> afr_bench.metrics) and figures (report.make_figures) of one
     test, all controllers overlaid; report.md + metrics.json as `afr-bench report` writes them."""
@@ -214,6 +224,10 @@ def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, 
                 continue
             if wd:
                 notes.append(f"{labels.get(c, c)}: {wd} step(s) on the plant's watchdog fuel after 1 s")
+            cov = window_coverage(run, t)
+            if cov < 0.999:
+                notes.append(f"{labels.get(c, c)}: the bag holds {cov:.1%} of the metrics window's steps "
+                             f"(recorder matched late / stopped early)")
             runs.append(run)
         metrics = {c: None for c in e.controllers}
         rep_dir = out / e.name / t.name
