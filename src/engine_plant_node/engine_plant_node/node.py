@@ -39,6 +39,7 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliabilit
 # 20 s of history so a reliable reader that stalls for a while still gets every step.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+FIRST_ANSWER_TIMEOUT_S = 10.0   # lockstep: wait for a controller's very first injector command [s]
 LOAD_MODE_NAMES = {LoadCommand.MODE_TORQUE: "torque", LoadCommand.MODE_SPEED: "speed",
                    LoadCommand.MODE_VEHICLE: "vehicle"}
 
@@ -320,7 +321,10 @@ class EnginePlantNode(Node):
             fuel = self.step_fuel.get(k)
             if fuel is None:
                 expect = self._count_pub("/plant/injector_cmd") > 0
-                if expect and now - t_inputs < self.injector_timeout_s:
+                # the first answer of a fresh controller can be slow (imports, first compile): wait longer for it
+                timeout = self.injector_timeout_s if self.watchdog.last_kg_s is not None else max(
+                    self.injector_timeout_s, FIRST_ANSWER_TIMEOUT_S)
+                if expect and now - t_inputs < timeout:
                     continue
             t0 = time.monotonic()
             self._advance(self.step_throttle.pop(k), self.step_load.pop(k), self.step_fuel.pop(k, None))
