@@ -8,7 +8,6 @@ import argparse
 import os
 import re
 import tempfile
-import time
 from pathlib import Path
 
 from afr_bench import procs
@@ -47,7 +46,7 @@ def main() -> None:
     a = ap.parse_args()
     log_dir = Path(tempfile.mkdtemp(prefix="afr_bench_"))
     if a.domain == 0:   # hold an exclusive domain for the whole benchmark (never collide with tests/runs)
-        from afr_bench.experiments.domains import acquire
+        from afr_bench.domains import acquire
         a.domain, _lock_fd = acquire()
     if a.lockstep_s > 0:
         s = run("lockstep", a.lockstep_s, a.domain, log_dir)

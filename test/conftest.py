@@ -18,7 +18,6 @@ Once per session ``<venv>/bin/fastdds shm clean`` removes shared-memory files th
 """
 from __future__ import annotations
 
-import fcntl
 import os
 import subprocess
 import sys
@@ -32,8 +31,6 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("ROS_AUTOMATIC_DISC
 if os.environ.get("AFR_HIL_MULTI_HOST", "") not in {"1", "true", "yes", "on"}:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-DOMAIN_MIN, DOMAIN_MAX = 1, 101           # Fast DDS port mapping is safe for all participants in 0..101
-_LOCK_DIR = Path(os.environ.get("AFR_HIL_DOMAIN_LOCK_DIR", "/tmp/afr_hil_ros_domains"))
 
 
 # Test modules are imported with pytest's importlib mode (set below), so equal basenames in different areas
@@ -76,47 +73,15 @@ def _clean_dds_shared_memory():
     yield
 
 
-class DomainAllocator:
-    """Exclusive ROS domain ids via ``flock`` on ``<lock dir>/<id>.lock`` (released when the holder dies)."""
-
-    def __init__(self, lock_dir: Path = _LOCK_DIR):
-        self.lock_dir = lock_dir
-
-    def acquire(self) -> tuple[int, int]:
-        self.lock_dir.mkdir(parents=True, exist_ok=True)
-        try:
-            os.chmod(self.lock_dir, 0o1777)
-        except PermissionError:
-            pass
-        span = DOMAIN_MAX - DOMAIN_MIN + 1
-        start = (os.getpid() * 7 + DomainAllocator._counter) % span  # spread parallel runs apart
-        DomainAllocator._counter += 1
-        for i in range(span):
-            domain = DOMAIN_MIN + (start + i) % span
-            fd = os.open(self.lock_dir / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            return domain, fd
-        raise RuntimeError(f"no free ROS domain in {DOMAIN_MIN}..{DOMAIN_MAX} (locks in {self.lock_dir})")
-
-    @staticmethod
-    def release(fd: int) -> None:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
-
-    _counter = 0
-
-
 @pytest.fixture
 def ros_domain_id() -> int:
-    domain, fd = DomainAllocator().acquire()
+    from afr_bench import domains   # the one allocator: tests, experiments and benchmarks never share a domain
+
+    domain, fd = domains.acquire()
     try:
         yield domain
     finally:
-        DomainAllocator.release(fd)
+        domains.release(fd)
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ from __future__ import annotations
 import threading
 from collections import defaultdict
 
-import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 

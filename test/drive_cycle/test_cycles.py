@@ -1,5 +1,4 @@
 """Cycle traces against thesis appendix C (tolerances justified in data/cycles/SOURCES.md) and CSV validation."""
-import math
 
 import numpy as np
 import pytest

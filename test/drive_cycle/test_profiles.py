@@ -6,7 +6,7 @@ import pytest
 
 from drive_cycle_node.core.commands import InputCommand
 from drive_cycle_node.core.profiles import (VALIDATION_PROFILES, CsvProfile, ProtectionLogic, RandomProfile,
-                                            constant_profile, step_test)
+                                            step_test)
 from drive_cycle_node.core.scenarios import make_scenario
 from drive_cycle_node.core.torque_map import load_torque_map
 

@@ -1,9 +1,8 @@
 """Shared helpers of the plant tests."""
 import math
 
-import numpy as np
 
-from engine_plant_node.core import EngineInputs, EngineSim, load_engine_params
+from engine_plant_node.core import EngineInputs, EngineSim
 from engine_plant_node.core import layout as L
 
 

@@ -1,6 +1,5 @@
 """API shape: pure step, vectorised batch, input validation, YAML validation, calibration reproducibility."""
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,8 +7,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engine_plant_node.core import (EngineBatch, EngineInputs, EngineSim, initial_state, load_engine_params,
-                                    params_from_dict, step)
+from engine_plant_node.core import (EngineBatch, EngineInputs, EngineSim, initial_state, params_from_dict, step)
 from engine_plant_node.core import layout as L
 
 

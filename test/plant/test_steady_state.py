@@ -4,7 +4,6 @@ import math
 import numpy as np
 
 from engine_plant_node.core import EngineInputs, EngineSim
-from engine_plant_node.core import layout as L
 
 from .helpers import run_speed_mode, stoich_fuel
 

@@ -6,7 +6,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from engine_plant_node.core import EngineInputs, EngineSim, load_engine_params

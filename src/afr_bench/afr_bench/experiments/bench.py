@@ -15,7 +15,6 @@ and closes the bag (recording.json gap report), and the rest are stopped.
 from __future__ import annotations
 
 import json
-import os
 import re
 import sys
 import time
@@ -25,7 +24,7 @@ from typing import Callable, Sequence
 
 from afr_bench import procs
 
-from . import domains
+from afr_bench import domains
 
 
 @dataclass

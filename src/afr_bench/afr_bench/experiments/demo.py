@@ -14,7 +14,6 @@ Exit 0 only if every node ran to the end and stopped cleanly, the swap succeeded
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import sys
 import time

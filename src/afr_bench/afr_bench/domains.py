@@ -1,4 +1,4 @@
-"""Exclusive ROS domain ids for bench runs: the same lock-file allocator as test/conftest.py.
+"""Exclusive ROS domain ids for every DDS run of the project (tests, experiments, benchmarks).
 
 ``flock`` on ``<lock dir>/<id>.lock`` (default ``/tmp/afr_hil_ros_domains``, ``$AFR_HIL_DOMAIN_LOCK_DIR``) for ids
 1..101, so experiment runs, the test suite and parallel sessions on this machine never share a domain. The lock
