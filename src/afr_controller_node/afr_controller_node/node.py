@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -45,6 +46,7 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliabilit
                           durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PEER_DEAD_AFTER_S = 2.5  # a peer silent (no status, not in the graph) this long counts as dead
 BUFFER_STEPS = 200        # standby keeps at most this many unmatched sensor/command samples
 DEFAULT_DT_S = 0.01
 
@@ -87,6 +89,7 @@ class AfrControllerNode(LifecycleNode):
         self.release_after: int | None = None
         self.handover_target: str | None = None
         self.armed_from: str | None = None   # standby: activate once this node confirms it is inactive
+        self.peer_seen: dict[str, float] = {}  # last time a peer was in the graph or sent a status [monotonic s]
         self.activate_asap = False           # standby: no live active node; activate at the next step
         self.others_last_step = -1           # last step answered by another node
 
@@ -180,8 +183,17 @@ class AfrControllerNode(LifecycleNode):
         self.status_pub.publish(m)
 
     def _alive(self, fqn: str) -> bool:
+        """A peer is dead only when it is missing from the graph AND has sent no status for PEER_DEAD_AFTER_S.
+
+        The graph view alone lags under load (a live active node once looked gone and two nodes answered the
+        same steps); every node publishes its status once a second, so silence is the stronger evidence.
+        """
         names = {(ns.rstrip("/") + "/" + n) for n, ns in self.get_node_names_and_namespaces()}
-        return fqn in names
+        now = time.monotonic()
+        if fqn in names:
+            self.peer_seen[fqn] = now
+            return True
+        return now - self.peer_seen.get(fqn, -1e9) < PEER_DEAD_AFTER_S
 
     def _live_active_peers(self) -> list[str]:
         return [n for n, st in self.peers.items() if n != self.fqn and st.active and self._alive(n)]
@@ -298,6 +310,7 @@ class AfrControllerNode(LifecycleNode):
         if msg.node_name == self.fqn:
             return
         self.peers[msg.node_name] = msg
+        self.peer_seen[msg.node_name] = time.monotonic()
         if not self.is_active and self.armed_from == msg.node_name and not msg.active:
             self.others_last_step = max(self.others_last_step, int(msg.last_step))
             self._maybe_take_over()
