@@ -26,7 +26,8 @@ def run(mode: str, seconds: float, domain: int, log_dir: Path) -> str:
         procs.start_node(f"stoich_{mode}", procs.resolve_executable("engine_plant_node", "stoich_injector_node"),
                          log_dir, env=env),
         procs.start_node(f"input_{mode}", procs.resolve_executable("drive_cycle_node", "drive_cycle_node") +
-                         ["--ros-args", "-p", "scenario:=constant:throttle=20,load=30", "-p", f"mode:={mode}",
+                         ["--ros-args", "-p", f"scenario:=constant:throttle=20,load=30,duration={seconds + 5:g}",
+                          "-p", f"mode:={mode}",
                           "-p", "exit_on_finish:=false"], log_dir, env=env),
     ]
     try:
