@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -156,14 +156,19 @@ class DriveCycle:
         return lo - b, hi + b
 
 
-def _parse_csv(text: str, name: str) -> DriveCycle:
-    reader = csv.reader(io.StringIO(text))
-    rows = [r for r in reader if r and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise ValueError(f"{name}: empty CSV")
+def read_numeric_csv(text: str, name: str, required: Sequence[str] = (),
+                     any_of: Sequence[str] = ()) -> dict[str, list[float]]:
+    """Columns of a numeric CSV with a header ('#' lines skipped), lower-cased names -> values.
+
+    Every cell must be a finite number; errors name the file, line and column (shared by cycles and profiles).
+    """
+    rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].lstrip().startswith("#")]
+    if len(rows) < 2:
+        raise ValueError(f"{name}: CSV needs a header and at least one row")
     header = [h.strip().lower() for h in rows[0]]
-    if "time_s" not in header or not any(h in header for h in ("speed_kmh", "speed_mps")):
-        raise ValueError(f"{name}: header must contain time_s and speed_kmh (or speed_mps), got {rows[0]}")
+    if any(h not in header for h in required) or (any_of and not any(h in header for h in any_of)):
+        want = " and ".join(required) + (f" and one of {', '.join(any_of)}" if any_of else "")
+        raise ValueError(f"{name}: header must contain {want}, got {rows[0]}")
     cols: dict[str, list[float]] = {h: [] for h in header}
     for lineno, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
@@ -176,6 +181,11 @@ def _parse_csv(text: str, name: str) -> DriveCycle:
             if not math.isfinite(value):
                 raise ValueError(f"{name}: line {lineno} column {h}: value is {cell.strip()} (NaN/inf not allowed)")
             cols[h].append(value)
+    return cols
+
+
+def _parse_csv(text: str, name: str) -> DriveCycle:
+    cols = read_numeric_csv(text, name, required=("time_s",), any_of=("speed_kmh", "speed_mps"))
     t = np.asarray(cols["time_s"], dtype=float)
     if "speed_kmh" in cols:
         v = np.asarray(cols["speed_kmh"], dtype=float) / KMH_PER_MPS

@@ -11,8 +11,6 @@ plotted samples.
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from .commands import InputCommand
+from .cycles import read_numeric_csv
 from .torque_map import EngineTorqueMap, analytic_map
 
 RPM_PER_RAD_S = 30.0 / math.pi
@@ -289,26 +288,9 @@ class CsvProfile:
         else:
             text = path_or_text
             self.name = name or "csv"
-        rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].lstrip().startswith("#")]
-        if len(rows) < 2:
-            raise ValueError(f"{self.name}: profile CSV needs a header and at least one row")
-        header = [h.strip().lower() for h in rows[0]]
-        if "time_s" not in header or "throttle_deg" not in header:
-            raise ValueError(f"{self.name}: header must contain time_s and throttle_deg, got {rows[0]}")
-        if ("load_torque_nm" in header) == ("speed_rpm" in header):
+        data = read_numeric_csv(text, self.name, required=("time_s", "throttle_deg"))
+        if ("load_torque_nm" in data) == ("speed_rpm" in data):
             raise ValueError(f"{self.name}: header must contain exactly one of load_torque_nm, speed_rpm")
-        data = {h: [] for h in header}
-        for lineno, row in enumerate(rows[1:], start=2):
-            if len(row) != len(header):
-                raise ValueError(f"{self.name}: line {lineno} has {len(row)} fields, header has {len(header)}")
-            for h, cell in zip(header, row):
-                try:
-                    v = float(cell)
-                except ValueError:
-                    raise ValueError(f"{self.name}: line {lineno} column {h}: not a number: {cell!r}") from None
-                if not math.isfinite(v):
-                    raise ValueError(f"{self.name}: line {lineno} column {h}: NaN/inf not allowed")
-                data[h].append(v)
         t = np.asarray(data["time_s"])
         if np.any(np.diff(t) <= 0.0):
             i = int(np.argmax(np.diff(t) <= 0.0)) + 2
@@ -317,7 +299,7 @@ class CsvProfile:
         self.throttles_deg = np.asarray(data["throttle_deg"])
         if np.any(self.throttles_deg < 0.0) or np.any(self.throttles_deg > 90.0):
             raise ValueError(f"{self.name}: throttle_deg must be within 0..90")
-        self.load_mode = "torque" if "load_torque_nm" in header else "speed"
+        self.load_mode = "torque" if "load_torque_nm" in data else "speed"
         self.loads = np.asarray(data["load_torque_nm" if self.load_mode == "torque" else "speed_rpm"])
         if np.any(self.loads < 0.0) and self.load_mode == "speed":
             raise ValueError(f"{self.name}: speed_rpm must be >= 0")
