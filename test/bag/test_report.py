@@ -69,3 +69,32 @@ def test_report_single_bag_default_out_and_errors(tmp_path, capsys):
     assert RP.main([str(empty)]) == 2
     assert "no /engine/state" in capsys.readouterr().err
     assert RP.main([str(a), "--disturbance-s", "soon"]) == 2
+
+
+def test_one_pass_loader_dedupes_steps_and_the_cache_gives_the_same_run(tmp_path):
+    """Success: a step published twice counts once (first message kept), every topic lands in its group, and
+    experiments.rundata (no CRC check + npz cache) returns exactly report.load_run's arrays, from the cache too."""
+    import numpy as np
+    from afr_bench.experiments import rundata
+
+    bag = tmp_path / "dup"
+    with BagWriter(bag) as w:
+        w.add_topic("/engine/state", "afr_hil_msgs/msg/EngineState")
+        w.add_topic("/plant/injector_cmd", "afr_hil_msgs/msg/InjectorCommand")
+        for k in range(50):
+            w.write("/engine/state", engine_state(k, afr=14.0 + 0.01 * k), T0_NS + k * DT_NS)
+            if k == 20:  # a re-published step with another value must not replace the first
+                w.write("/engine/state", engine_state(k, afr=99.0), T0_NS + k * DT_NS + 5)
+            w.write("/plant/injector_cmd", injector(k, 2.0 + k), T0_NS + k * DT_NS + 1)
+    run = RP.load_run(bag)
+    assert run.state["step"].tolist() == list(range(50))
+    assert run.state["afr_cylinder"][20] == pytest.approx(14.2)
+    assert run.injector["fuel_mass_flow_g_s"][49] == pytest.approx(51.0) and run.catalyst["step"].size == 0
+    fresh = rundata.load_run(bag)
+    assert (bag / rundata.CACHE).is_file()
+    cached = rundata.load_run(bag)
+    for other in (fresh, cached):
+        assert other.controller == run.controller
+        for g in ("state", "injector", "catalyst", "vehicle"):
+            a, b = getattr(run, g), getattr(other, g)
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), g

@@ -47,13 +47,26 @@ class RunData:
     catalyst_source: str = ""
 
 
-def _collect(bag: Path, topic: str, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
-    cols: dict[str, list] = {f: [] for f in fields}
-    for m in read_messages(bag, [topic]):
+# topic -> (RunData group, fields); one pass over the bag collects all four
+RUN_TOPICS = {
+    "/engine/state": ("state", STATE_FIELDS + ("fuel_source",)),
+    "/plant/injector_cmd": ("injector", ("step", "fuel_mass_flow_g_s")),
+    "/catalyst/state": ("catalyst", ("step", "afr", "nox_efficiency_pct", "hc_efficiency_pct", "co_efficiency_pct",
+                                     "nox_mean_pct", "hc_mean_pct", "co_mean_pct")),
+    "/vehicle/state": ("vehicle", ("step", "time_s", "target_speed_kmh", "vehicle_speed_kmh")),
+}
+
+
+def read_groups(bag: Path, validate_crcs: bool = True) -> dict[str, dict[str, np.ndarray]]:
+    """The RUN_TOPICS fields of a bag as arrays per group, in one pass (message order, not de-duplicated)."""
+    cols = {group: {f: [] for f in fields} for group, fields in RUN_TOPICS.values()}
+    for m in read_messages(bag, list(RUN_TOPICS), validate_crcs=validate_crcs):
+        group, fields = RUN_TOPICS[m.topic]
         msg = decode(m.typename, m.data)
+        c = cols[group]
         for f in fields:
-            cols[f].append(getattr(msg, f))
-    return {f: np.asarray(v) for f, v in cols.items()}
+            c[f].append(getattr(msg, f))
+    return {g: {f: np.asarray(v) for f, v in c.items()} for g, c in cols.items()}
 
 
 def _dedupe_by_step(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -65,23 +78,25 @@ def _dedupe_by_step(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {k: v[idx] for k, v in d.items()}
 
 
-def load_run(bag: Path, name: str | None = None) -> RunData:
-    bag = Path(bag)
-    state = _dedupe_by_step(_collect(bag, "/engine/state", STATE_FIELDS + ("fuel_source",)))
+def run_from_groups(bag: Path, groups: dict[str, dict[str, np.ndarray]], name: str | None = None) -> RunData:
+    """RunData from ``read_groups`` arrays: de-duplicated by step; the controller = the most frequent fuel source."""
+    state = _dedupe_by_step(dict(groups["state"]))
     if state["step"].size == 0:
         raise ValueError(f"{bag}: no /engine/state messages (the report needs the plant state)")
-    run = RunData(name=name or bag.name, bag=bag, state=state)
+    run = RunData(name=name or Path(bag).name, bag=Path(bag), state=state)
     src = state.pop("fuel_source")
     if src.size:
         vals, counts = np.unique(src, return_counts=True)
         run.controller = str(vals[np.argmax(counts)])
-    run.injector = _dedupe_by_step(_collect(bag, "/plant/injector_cmd", ("step", "fuel_mass_flow_g_s")))
-    run.catalyst = _dedupe_by_step(_collect(bag, "/catalyst/state", (
-        "step", "afr", "nox_efficiency_pct", "hc_efficiency_pct", "co_efficiency_pct", "nox_mean_pct",
-        "hc_mean_pct", "co_mean_pct")))
-    run.vehicle = _dedupe_by_step(_collect(bag, "/vehicle/state", ("step", "time_s", "target_speed_kmh",
-                                                                   "vehicle_speed_kmh")))
+    run.injector = _dedupe_by_step(groups["injector"])
+    run.catalyst = _dedupe_by_step(groups["catalyst"])
+    run.vehicle = _dedupe_by_step(groups["vehicle"])
     return run
+
+
+def load_run(bag: Path, name: str | None = None) -> RunData:
+    """One bag -> RunData (one CRC-checked pass; experiments/rundata.py adds a cache for repeated reports)."""
+    return run_from_groups(Path(bag), read_groups(Path(bag)), name)
 
 
 def _stoich(run: RunData) -> float:

@@ -97,7 +97,7 @@ def iter_file(path: Path, scan: FileScan | None = None, topics: Iterable[str] | 
 
 
 def read_messages(bag: str | Path, topics: Iterable[str] | None = None,
-                  scans: list[FileScan] | None = None) -> Iterator[BagMessage]:
+                  scans: list[FileScan] | None = None, validate_crcs: bool = True) -> Iterator[BagMessage]:
     """All messages of a bag in log-time order (files merged by log time)."""
     files = bag_files(bag)
     topics = list(topics) if topics is not None else None
@@ -106,7 +106,7 @@ def read_messages(bag: str | Path, topics: Iterable[str] | None = None,
         s = FileScan(p)
         if scans is not None:
             scans.append(s)
-        per_file.append(iter_file(p, s, topics))
+        per_file.append(iter_file(p, s, topics, validate_crcs))
     if len(per_file) == 1:
         yield from per_file[0]
     else:
