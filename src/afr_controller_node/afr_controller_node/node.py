@@ -34,6 +34,8 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from afr_hil_spin import HotLoop
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -44,6 +46,9 @@ from .core import KINDS, make_controller
 
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# The injector writer keeps 20 s at 100 Hz: a reader that does not gate the lockstep (the recorder) may lag.
+WRITER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PEER_DEAD_AFTER_S = 2.5  # a peer silent (no status, not in the graph) this long counts as dead
@@ -112,7 +117,7 @@ class AfrControllerNode(LifecycleNode):
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._reset_runtime()
-        self.cmd_pub = self.create_lifecycle_publisher(InjectorCommand, "/plant/injector_cmd", LOCKSTEP_QOS)
+        self.cmd_pub = self.create_lifecycle_publisher(InjectorCommand, "/plant/injector_cmd", WRITER_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "/controller/status", STATUS_QOS)
         self.sub_sensors = self.create_subscription(EcuSensors, "/engine/sensors", self._on_sensors, LOCKSTEP_QOS)
         self.sub_cmd = self.create_subscription(InjectorCommand, "/plant/injector_cmd", self._on_cmd, LOCKSTEP_QOS)
@@ -398,8 +403,11 @@ def main(argv: list[str] | None = None) -> int:
         t_once = node.create_timer(1.0, _try_activate)  # let discovery deliver the latched peer statuses first
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    # the per-step topics through a lean wait set; services, timers and status through the executor (afr_hil_spin)
+    hot = HotLoop(executor, node, ("/engine/sensors", "/plant/injector_cmd"))
     try:
-        executor.spin()
+        while rclpy.ok():
+            hot.spin_once(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

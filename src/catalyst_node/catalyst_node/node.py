@@ -50,7 +50,8 @@ class CatalystNode:
         self.clamped = 0
         self._last_step: int | None = None
         self._last_out = None
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+        # 20 s of history at 100 Hz: the recorder may lag behind a fast lockstep run
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
         self.pub = self.node.create_publisher(CatalystState, "/catalyst/state", qos)
         # Deep reader history: the plant does not wait for this node (it is no lockstep peer), so a stall of this
@@ -105,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from afr_hil_spin import HotLoop
+
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = None
     try:
@@ -112,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         ex = SingleThreadedExecutor()
         ex.add_node(node.node)
         node.node.get_logger().info(f"catalyst_node: afr_source={node.afr_source}, exclude_flags={node.exclude_flags}")
+        hot = HotLoop(ex, node.node, ("/engine/state",))   # lean per-step wait (afr_hil_spin: why)
         while rclpy.ok():
-            ex.spin_once()   # no per-call timeout timer: at lockstep rates that costs ~0.2 ms a message
+            hot.spin_once(0.05)
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     except ValueError as exc:

@@ -28,6 +28,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from afr_hil_spin import HotLoop
 from afr_hil_msgs.msg import EngineState, LoadCommand, ThrottleCommand, VehicleState
 
 from .core.commands import InputCommand
@@ -179,9 +180,9 @@ def main(args=None) -> int:
         node = DriveCycleNode()
         executor = rclpy.executors.SingleThreadedExecutor()   # one executor: rclpy.spin_once(node) re-adds the
         executor.add_node(node)                               # node on every call (measured: ~0.5 ms a step)
-        node.create_timer(0.1, lambda: None)   # wake-up bound: spin_once(timeout) would build a timer per call
+        hot = HotLoop(executor, node, ("/engine/state",))    # lean per-step wait (afr_hil_spin: why)
         while rclpy.ok() and not (node.done and node.exit_on_finish):
-            executor.spin_once()
+            hot.spin_once(0.05)
         if node.done:
             # let the reliable final messages go out before the participant disappears
             for _ in range(5):

@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from afr_hil_spin import HotLoop
 from afr_hil_msgs.msg import (EcuSensors, EngineState, InjectorCommand, LambdaSensor, LoadCommand,
                               PlantDiagnostics, ThrottleCommand)
 
@@ -296,17 +297,21 @@ class EnginePlantNode(Node):
             executor.spin_once(timeout_sec=0.05)
         time.sleep(0.2)   # let the readers' side of the match settle too
 
+    def _hot_loop(self, executor) -> HotLoop:
+        """The per-step inputs through a lean wait set; the rest (parameters, services) through the executor.
+
+        rclpy's executor rebuilds its wait set for every message (afr_hil_spin: ~0.45 ms a lockstep hop here)."""
+        return HotLoop(executor, self, ("/plant/throttle_cmd", "/plant/load_cmd", "/plant/injector_cmd"))
+
     def run_lockstep(self, executor) -> None:
         self.wait_for_peers(executor)
-        # spin_once(timeout) builds a fresh timer on every call (rclpy executor); one persistent 20 ms wake-up
-        # timer bounds the wait instead, so timeouts are still checked (measured: ~0.2 ms less per step)
-        self.create_timer(0.02, lambda: None)
+        hot = self._hot_loop(executor)
         self.t_run = time.monotonic()
         self._publish_state()
         t_pub = time.monotonic()
         t_inputs = None
         while rclpy.ok() and not self._finished():
-            executor.spin_once()
+            hot.spin_once(0.02)   # bounded wait: the timeouts below are still checked
             k = self.k
             have_inputs = k in self.step_throttle and k in self.step_load
             now = time.monotonic()
@@ -338,13 +343,14 @@ class EnginePlantNode(Node):
 
     def run_realtime(self, executor) -> None:
         self.wait_for_peers(executor)
+        hot = self._hot_loop(executor)
         self.t_run = time.monotonic()
         self._publish_state()
         next_t = time.monotonic() + self.period_s
         while rclpy.ok() and not self._finished():
             rem = next_t - time.monotonic()
             if rem > 0.0:
-                executor.spin_once(timeout_sec=min(rem, 0.005))
+                hot.spin_once(min(rem, 0.005))
                 continue
             t0 = time.monotonic()
             fuel, self.fuel_new = self.fuel_new, None
@@ -355,6 +361,22 @@ class EnginePlantNode(Node):
             next_t += self.period_s
             if t1 > next_t + self.period_s:          # far behind: re-anchor instead of bursting to catch up
                 next_t = t1 + self.period_s
+
+    def flush_writers(self, timeout_s: float) -> bool:
+        """Wait until every reliable reader acknowledged every sample of this node's writers (bounded).
+
+        A reader that lags (the recorder under load) would otherwise lose the history still held by the writer
+        when this process exits. Returns False if ``timeout_s`` [s] passed first."""
+        from rclpy.duration import Duration
+
+        end = time.monotonic() + timeout_s
+        ok = True
+        for p in (self.pub_sensors, self.pub_state, self.pub_lambda, self.pub_diag, self.pub_clock):
+            if p is not None:
+                ok &= p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+        if not ok:
+            self.get_logger().warn(f"a reader did not acknowledge the last samples within {timeout_s:g} s")
+        return ok
 
     def log_summary(self) -> None:
         sm = self.stats.summary()
@@ -388,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(node)
         (node.run_lockstep if node.mode == "lockstep" else node.run_realtime)(executor)
         node.log_summary()
-        time.sleep(0.3)   # let the last messages leave before the participant goes away
+        node.flush_writers(10.0)   # every reader (recorder, catalyst) has the last steps before the participant goes
         return 0
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         if node is not None:

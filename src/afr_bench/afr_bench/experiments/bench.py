@@ -89,21 +89,22 @@ def _bag_bytes(bag: Path) -> int:
     return sum(p.stat().st_size for p in bag.glob("*.mcap")) if bag.is_dir() else 0
 
 
-def _wait_recorder_idle(bag: Path, quiet_s: float = 2.5, limit_s: float = 60.0) -> None:
-    """Wait until the bag stops growing for ``quiet_s`` (the recorder has taken what it still holds).
+def _wait_recorder_idle(bag: Path, quiet_s: float = 1.5, busy_bytes: int = 32 * 1024, limit_s: float = 60.0) -> None:
+    """Wait until the bag grows by less than ``busy_bytes`` in ``quiet_s`` (the recorder has taken the backlog).
 
     Under load the recorder lags the lockstep by up to a few seconds; a SIGINT while it lags lost the last
     ~2.5 s of one run (bags/fig5_13/speed_2500rpm/no_feedback of the first full suite). The recorder closes a
-    chunk at least every second (--flush-interval-s 1), so a busy recorder keeps the file growing.
+    chunk at least every second (--flush-interval-s 1), so a busy recorder grows the file by ~1 MB/s; the 1 Hz
+    controller status of live writers adds only a few hundred bytes, so it does not count as busy.
     """
     end = time.monotonic() + limit_s
-    last, t_change = _bag_bytes(bag), time.monotonic()
+    last, t_mark = _bag_bytes(bag), time.monotonic()
     while time.monotonic() < end:
         time.sleep(0.25)
         n = _bag_bytes(bag)
-        if n != last:
-            last, t_change = n, time.monotonic()
-        elif time.monotonic() - t_change >= quiet_s:
+        if n - last >= busy_bytes:
+            last, t_mark = n, time.monotonic()
+        elif time.monotonic() - t_mark >= quiet_s:
             return
 
 
@@ -134,6 +135,7 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
             return p
 
         outcome = RunOutcome(False, bag, 0.0, dom)
+        phases = outcome.extra.setdefault("phases_s", {})   # wall time since the start at each phase
         try:
             rec = start("recorder", recorder_cmd(bag))
             cat = start("catalyst", node_cmd("catalyst_node", "catalyst_node", "catalyst"))
@@ -145,11 +147,13 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                 if not _wait_for_line(p, needle, 90.0):
                     outcome.message = f"{p.name} did not start ({procs.describe_exit(p.poll())})"
                     return outcome
+            phases["peers_ready"] = time.monotonic() - t0
             time.sleep(discovery_s)   # let the recorder and the catalyst match the other participants
             plant = start("plant", node_cmd("engine_plant_node", "engine_plant_node", "engine_plant",
                                             {"mode": "lockstep", **plant_params}))
             err = during(dom, env) if during is not None else None
             deadline = time.monotonic() + timeout_s
+            phases["plant_started"] = time.monotonic() - t0
             others = [cat, rec, *ctrls]
             while True:
                 if err:
@@ -169,13 +173,22 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                     outcome.message = f"timeout after {timeout_s:.0f} s"
                     break
                 time.sleep(0.2)
-            # Orderly stop: inputs first (no new steps), then the recorder drains and closes the bag.
+            # Orderly stop: inputs first (no new steps), then the recorder drains and closes the bag. After a
+            # normal end the writers stay alive until the recorder is idle: a lagging recorder still takes the
+            # history they hold (a stopped writer's unacknowledged samples are gone).
+            phases["plant_done"] = time.monotonic() - t0
+            drained = outcome.ok
+            if drained:
+                _wait_recorder_idle(bag)
+            phases["recorder_idle"] = time.monotonic() - t0
             procs.stop_all([p for p in (plant, drv, *ctrls) if p.running()], timeout_s=10.0)
-            _wait_recorder_idle(bag)
+            if not drained:
+                _wait_recorder_idle(bag)
             rec.stop(timeout_s=60.0)
             if not rec.exited_cleanly():
                 outcome.ok = False
                 outcome.message += f"; recorder {procs.describe_exit(rec.poll())}"
+            phases["recorder_closed"] = time.monotonic() - t0
             procs.stop_all([cat], timeout_s=5.0)
             for p in (*ctrls, cat):
                 if not p.exited_cleanly():

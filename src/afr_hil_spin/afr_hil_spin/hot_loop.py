@@ -1,0 +1,123 @@
+"""HotLoop: wait on a node's per-step ("hot") subscriptions with one reusable wait set; the executor does the rest.
+
+Why: ``SingleThreadedExecutor.spin_once`` rebuilds its wait set from every entity of the node for every message
+(parameter, type-description and lifecycle services, timers, guard conditions) and wraps each callback in a Task.
+In a lockstep ping-pong between two processes on this machine that costs ~470 us wall / 224 us CPU per round trip,
+against ~95 us / 47 us with this loop (bench/spin_bench.py); a bench step is several such hops.
+
+What it does per ``spin_once(timeout_s)``: adds the hot subscriptions, the node's timers and a SIGINT guard
+condition to a wait set made once, waits, takes every ready hot message and calls the subscription's own
+callback. Everything else -- due timers, services, parameter events, other subscriptions -- is served by the
+executor (everything ready, up to ``max_callbacks``, without waiting) when a timer is due, after every wait that
+took nothing, and at least every ``housekeeping_s``, so nothing starves; a hot message that the executor happens
+to take goes to the same callback. Uses rclpy's wait-set binding as ``rclpy.wait_for_message``
+does; single-threaded use only (the node's executor must not spin in another thread).
+"""
+from __future__ import annotations
+
+import time
+from contextlib import ExitStack
+from typing import Iterable
+
+from rclpy.executors import ConditionReachedException, ShutdownException, TimeoutException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.subscription import Subscription
+
+
+class HotLoop:
+    """Lean waiting on the subscriptions of ``node`` whose topic is in ``topics`` (all if None)."""
+
+    def __init__(self, executor, node, topics: Iterable[str] | None = None, housekeeping_s: float = 0.02,
+                 max_callbacks: int = 100):
+        if not housekeeping_s > 0.0:
+            raise ValueError("housekeeping_s must be > 0")
+        self.executor, self.node = executor, node
+        self.topics = None if topics is None else {self._resolve(t) for t in topics}
+        self.housekeeping_s = float(housekeeping_s)
+        self.max_callbacks = int(max_callbacks)
+        self._sigint = SignalHandlerGuardCondition(node.context)
+        self._key: tuple = ()
+        self._subs: list[Subscription] = []
+        self._timers: list = []
+        self._ws = None
+        self._next_housekeeping = 0.0
+        self.taken = 0          # messages dispatched by this loop (the executor's are not counted)
+
+    def _resolve(self, topic: str) -> str:
+        return self.node.resolve_topic_name(topic)
+
+    def _refresh(self) -> None:
+        """Rebuild the hot set when the node's subscriptions changed (a lifecycle node creates them late)."""
+        subs, timers = list(self.node.subscriptions), list(self.node.timers)
+        key = tuple(id(s) for s in subs) + (None,) + tuple(id(t) for t in timers)
+        if key == self._key:
+            return
+        self._key = key
+        self._subs = [s for s in subs if self.topics is None or s.topic_name in self.topics]
+        self._timers = timers
+        self._ws = _rclpy.WaitSet(len(self._subs), 1, len(timers), 0, 0, 0, self.node.context.handle)
+
+    def spin_once(self, timeout_s: float = 0.02) -> int:
+        """Wait up to ``timeout_s`` for hot messages, dispatch them; returns how many this loop dispatched."""
+        self._refresh()
+        n = 0
+        timer_due = False
+        if self._subs:
+            with ExitStack() as stack:
+                for s in self._subs:
+                    stack.enter_context(s.handle)
+                for t in self._timers:
+                    stack.enter_context(t.handle)
+                stack.enter_context(self._sigint.handle)
+                stack.enter_context(self.node.context.handle)
+                ws = self._ws
+                ws.clear_entities()
+                for s in self._subs:
+                    ws.add_subscription(s.handle)
+                for t in self._timers:
+                    ws.add_timer(t.handle)
+                ws.add_guard_condition(self._sigint.handle)
+                ws.wait(int(timeout_s * 1e9))
+                timer_due = bool(self._timers) and bool(ws.get_ready_entities("timer"))
+                ready = ws.get_ready_entities("subscription")
+                if ready:
+                    for s in self._subs:
+                        if s.handle.pointer not in ready:
+                            continue
+                        got = s.handle.take_message(s.msg_type, s.raw)
+                        if got is None:
+                            continue
+                        if s._callback_type is Subscription.CallbackType.WithMessageInfo:
+                            s.callback(*got)
+                        else:
+                            s.callback(got[0])
+                        n += 1
+        else:
+            time.sleep(min(timeout_s, self.housekeeping_s))
+        self.taken += n
+        now = time.monotonic()
+        if timer_due or not n or now >= self._next_housekeeping:
+            self._next_housekeeping = now + self.housekeeping_s
+            self.housekeeping()
+        return n
+
+    def housekeeping(self) -> int:
+        """Run every callback the executor has ready now (at most ``max_callbacks``); returns how many ran."""
+        ran = 0
+        while ran < self.max_callbacks:
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0)
+            except (TimeoutException, ShutdownException, ConditionReachedException):
+                break
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+            ran += 1
+        return ran
+
+    def destroy(self) -> None:
+        try:
+            self._sigint.destroy()
+        except Exception:  # noqa: BLE001 - already gone with the context
+            pass
