@@ -40,6 +40,7 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliabilit
 # 20 s of history so a reliable reader that stalls for a while still gets every step.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+PROGRESS_EVERY_STEPS = 1000    # lockstep: log the simulated time every 10 s at 100 Hz
 FIRST_ANSWER_TIMEOUT_S = 10.0   # lockstep: wait for a controller's very first injector command [s]
 LOAD_MODE_NAMES = {LoadCommand.MODE_TORQUE: "torque", LoadCommand.MODE_SPEED: "speed",
                    LoadCommand.MODE_VEHICLE: "vehicle"}
@@ -340,6 +341,8 @@ class EnginePlantNode(Node):
             t1 = time.monotonic()
             self.stats.record(t0, t0, t1)
             t_pub, t_inputs = t1, None
+            if self.k % PROGRESS_EVERY_STEPS == 0:   # a line a run's supervisor can follow (afr-bench experiments)
+                self.get_logger().info(f"lockstep progress: t = {self.sim.x[L.S_TIME]:.1f} s simulated")
 
     def run_realtime(self, executor) -> None:
         self.wait_for_peers(executor)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import re
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,13 +109,31 @@ def _wait_recorder_idle(bag: Path, quiet_s: float = 1.5, busy_bytes: int = 32 * 
             return
 
 
+PROGRESS_RE = re.compile(rb"lockstep progress: t = ([0-9.]+) s")
+
+
+def _plant_progress_s(plant: procs.NodeProcess) -> float | None:
+    """The last simulated time the plant logged (its log's tail), None before the first progress line."""
+    try:
+        with open(plant.log_path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            hits = PROGRESS_RE.findall(f.read())
+    except OSError:
+        return None
+    return float(hits[-1]) if hits else None
+
+
 def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], drive: NodeLaunch,
               plant_params: dict, timeout_s: float, during: Callable[[int, dict], str | None] | None = None,
-              discovery_s: float = 2.0) -> RunOutcome:
+              discovery_s: float = 2.0, on_progress: Callable[[float], None] | None = None,
+              abort: threading.Event | None = None) -> RunOutcome:
     """Run one lockstep bench (see module docstring); ``bag`` must not exist yet.
 
     ``during(domain, env)`` (optional) runs in this thread once the plant is started (e.g. a live controller
-    swap); a returned string is an error message and fails the run.
+    swap); a returned string is an error message and fails the run. ``on_progress(sim_s)`` (optional) gets the
+    plant's simulated time about every 2 s of wall time; setting ``abort`` (optional) ends the run early (failed,
+    "interrupted") with the same orderly stop.
     """
     t0 = time.monotonic()
     bag = Path(bag)
@@ -154,6 +173,7 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
             err = during(dom, env) if during is not None else None
             deadline = time.monotonic() + timeout_s
             phases["plant_started"] = time.monotonic() - t0
+            next_progress = time.monotonic() + 2.0
             others = [cat, rec, *ctrls]
             while True:
                 if err:
@@ -172,6 +192,14 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                 if time.monotonic() > deadline:
                     outcome.message = f"timeout after {timeout_s:.0f} s"
                     break
+                if abort is not None and abort.is_set():
+                    outcome.message = "interrupted"
+                    break
+                if on_progress is not None and time.monotonic() >= next_progress:
+                    next_progress = time.monotonic() + 2.0
+                    sim = _plant_progress_s(plant)
+                    if sim is not None:
+                        on_progress(sim)
                 time.sleep(0.2)
             # Orderly stop: inputs first (no new steps), then the recorder drains and closes the bag. After a
             # normal end the writers stay alive until the recorder is idle: a lagging recorder still takes the

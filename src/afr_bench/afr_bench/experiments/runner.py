@@ -45,7 +45,7 @@ def run_timeout_s(duration_s: float) -> float:
     return duration_s / 1.5 + 180.0
 
 
-def execute_run(run: specs.RunSpec, bags_root: Path, out: Path) -> dict:
+def execute_run(run: specs.RunSpec, bags_root: Path, out: Path, on_progress=None, abort=None) -> dict:
     bag = run.bag_dir(bags_root)
     if bag.exists():
         if not _is_bag_dir(bag):
@@ -62,7 +62,8 @@ def execute_run(run: specs.RunSpec, bags_root: Path, out: Path) -> dict:
         shutil.rmtree(log_dir)
     o = bench.run_bench(bag, log_dir, controllers=[ctrl], drive=drive,
                         plant_params={**run.test.plant, "duration_s": float(run.test.duration_s)},
-                        timeout_s=run_timeout_s(run.test.duration_s))
+                        timeout_s=run_timeout_s(run.test.duration_s), on_progress=on_progress,
+                        abort=abort)
     if o.ok and (bag / "metadata.yaml").is_file():
         # decode the bag now (cached next to it) while the other runs continue: the tables later need no pass
         from . import rundata
@@ -95,27 +96,48 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
     bar = _progress(sum(r.test.duration_s for r in runs), f"experiments ({len(runs)} runs, {jobs} at a time)")
     results: list[dict] = []
     running: dict[str, float] = {}
+    partial: dict[str, float] = {}     # simulated seconds of the runs in progress (plant progress lines)
+    shown = [0.0]                      # what the bar shows: finished runs + partial progress
+    done_s = [0.0]
     lock = threading.Lock()
+    abort = threading.Event()          # Ctrl-C: running benches stop in order (bags closed), queued runs are dropped
 
     def job(r: specs.RunSpec) -> dict:
         with lock:
             running[r.key] = time.monotonic()
+
+        def progress(sim_s: float) -> None:
+            with lock:
+                partial[r.key] = min(sim_s, r.test.duration_s)
         try:
-            return execute_run(r, bags_root, out)
+            if abort.is_set():
+                return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
+                        "message": "interrupted before it started", "lossless": None, "sim_s": r.test.duration_s}
+            return execute_run(r, bags_root, out, on_progress=progress, abort=abort)
         except Exception as exc:   # a broken run must not stop the suite; it is reported
             return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
                     "message": f"{type(exc).__name__}: {exc}", "lossless": None, "sim_s": r.test.duration_s}
         finally:
             with lock:
                 running.pop(r.key, None)
+                partial.pop(r.key, None)
+                done_s[0] += r.test.duration_s
 
     stop = threading.Event()
+
+    def advance_bar() -> None:
+        with lock:
+            target = done_s[0] + sum(partial.values())
+            if target > shown[0]:
+                bar.update(target - shown[0])
+                shown[0] = target
 
     def ticker():
         while not stop.wait(2.0):
             with lock:
                 now = time.monotonic()
                 s = ", ".join(f"{k} {now - t0:.0f}s" for k, t0 in running.items())
+            advance_bar()
             bar.set_postfix_str(f"running: {s}" if s else "")
 
     th = threading.Thread(target=ticker, daemon=True)
@@ -123,15 +145,22 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
     try:
         with ThreadPoolExecutor(max_workers=max(1, jobs)) as ex:
             futs = {ex.submit(job, r): r for r in runs}
-            for f in as_completed(futs):
-                res = f.result()
-                results.append(res)
-                if on_result is not None:
-                    on_result(res)
-                bar.update(res["sim_s"])
-                flag = "ok" if res["ok"] else f"FAILED: {res['message']}"
-                bar.write(f"[experiments] {res['key']}: {flag} ({res['wall_s']:.1f} s wall, domain "
-                          f"{res['domain']}, lossless bag: {res['lossless']})")
+            try:
+                for f in as_completed(futs):
+                    res = f.result()
+                    results.append(res)
+                    if on_result is not None:
+                        on_result(res)
+                    advance_bar()
+                    flag = "ok" if res["ok"] else f"FAILED: {res['message']}"
+                    bar.write(f"[experiments] {res['key']}: {flag} ({res['wall_s']:.1f} s wall, domain "
+                              f"{res['domain']}, lossless bag: {res['lossless']})")
+            except KeyboardInterrupt:
+                abort.set()
+                bar.write("[experiments] interrupted: stopping the running benches (their bags are closed), "
+                          "dropping the queued runs")
+                ex.shutdown(wait=True, cancel_futures=True)
+                raise
     finally:
         stop.set()
         bar.close()
@@ -313,8 +342,13 @@ def main(argv: list[str] | None = None) -> int:
                                                "wall_runs_s": round(time.monotonic() - t0, 1),
                                                "runs": run_status}, indent=2), encoding="utf-8")
 
-        for res in run_all(runs, bags_root, out, a.jobs, partial):
-            run_status[res["key"]] = res
+        try:
+            for res in run_all(runs, bags_root, out, a.jobs, partial):
+                run_status[res["key"]] = res
+        except KeyboardInterrupt:
+            print(f"[experiments] interrupted; what finished is in {status_path} (tables: --report-only)",
+                  file=sys.stderr, flush=True)
+            return 130
     t_runs = time.monotonic() - t0
     md, csv_txt, complete = build_tables(exps, bags_root, out, not a.no_figures, run_status, a.jobs)
     wall = time.monotonic() - t0
