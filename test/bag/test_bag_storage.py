@@ -207,3 +207,22 @@ def test_step_tracker_periodic_topic_stride():
             tr.add("/plant/diagnostics", k)
     d = tr.report()["topics"]["/plant/diagnostics"]
     assert d["stride"] == 100 and d["missing_steps"] == 1 and d["missing_ranges"] == [[500, 500]]
+
+
+def test_step_tracker_off_grid_final_sample_is_not_a_gap():
+    # The plant publishes a last diagnostics message at its final step (187401 in an FTP-75 run), off the
+    # 100-step grid: the grid stays 100 (0 missing), and a lost sample on the grid is still found.
+    tr = gaps.StepTracker()
+    for k in [*range(0, 187401, 100), 187401]:
+        tr.add("/plant/diagnostics", k)
+    for k in range(0, 187402):
+        tr.add("/engine/state", k)
+    rep = tr.report()
+    d = rep["topics"]["/plant/diagnostics"]
+    assert d["stride"] == 100 and d["missing_steps"] == 0 and rep["lossless"]
+    tr2 = gaps.StepTracker()
+    for k in [*range(0, 10001, 100), 10001]:
+        if k != 4200:
+            tr2.add("/plant/diagnostics", k)
+    d2 = tr2.report()["topics"]["/plant/diagnostics"]
+    assert d2["missing_ranges"] == [[4200, 4200]] and not tr2.report()["lossless"]

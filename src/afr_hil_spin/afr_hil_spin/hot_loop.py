@@ -9,7 +9,7 @@ What it does per ``spin_once(timeout_s)``: adds the hot subscriptions, the node'
 condition to a wait set made once, waits, takes every ready hot message and calls the subscription's own
 callback. Everything else -- due timers, services, parameter events, other subscriptions -- is served by the
 executor (everything ready, up to ``max_callbacks``, without waiting) when a timer is due, after every wait that
-took nothing, and at least every ``housekeeping_s``, so nothing starves; a hot message that the executor happens
+took nothing, and at least every ``housekeeping_s`` (50 ms), so nothing starves; a hot message that the executor happens
 to take goes to the same callback. Uses rclpy's wait-set binding as ``rclpy.wait_for_message``
 does; single-threaded use only (the node's executor must not spin in another thread).
 """
@@ -28,19 +28,21 @@ from rclpy.subscription import Subscription
 class HotLoop:
     """Lean waiting on the subscriptions of ``node`` whose topic is in ``topics`` (all if None)."""
 
-    def __init__(self, executor, node, topics: Iterable[str] | None = None, housekeeping_s: float = 0.02,
-                 max_callbacks: int = 100):
+    def __init__(self, executor, node, topics: Iterable[str] | None = None, housekeeping_s: float = 0.05,
+                 max_callbacks: int = 100, max_batch: int = 100):
         if not housekeeping_s > 0.0:
             raise ValueError("housekeeping_s must be > 0")
         self.executor, self.node = executor, node
         self.topics = None if topics is None else {self._resolve(t) for t in topics}
         self.housekeeping_s = float(housekeeping_s)
         self.max_callbacks = int(max_callbacks)
+        self.max_batch = max(1, int(max_batch))
         self._sigint = SignalHandlerGuardCondition(node.context)
         self._key: tuple = ()
         self._subs: list[Subscription] = []
         self._timers: list = []
         self._ws = None
+        self._stack: ExitStack | None = None
         self._next_housekeeping = 0.0
         self.taken = 0          # messages dispatched by this loop (the executor's are not counted)
 
@@ -48,15 +50,28 @@ class HotLoop:
         return self.node.resolve_topic_name(topic)
 
     def _refresh(self) -> None:
-        """Rebuild the hot set when the node's subscriptions changed (a lifecycle node creates them late)."""
+        """Rebuild the hot set when the node's subscriptions or timers changed (a lifecycle node creates them
+        late). The handles stay entered between spins (no per-message context managers); a subscription the node
+        destroys meanwhile is released here, and rclpy destroys it then."""
         subs, timers = list(self.node.subscriptions), list(self.node.timers)
         key = tuple(id(s) for s in subs) + (None,) + tuple(id(t) for t in timers)
         if key == self._key:
             return
+        self._release()
         self._key = key
         self._subs = [s for s in subs if self.topics is None or s.topic_name in self.topics]
         self._timers = timers
+        stack = ExitStack()
+        for e in (*self._subs, *self._timers, self._sigint):
+            stack.enter_context(e.handle)
+        stack.enter_context(self.node.context.handle)
+        self._stack = stack
         self._ws = _rclpy.WaitSet(len(self._subs), 1, len(timers), 0, 0, 0, self.node.context.handle)
+
+    def _release(self) -> None:
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
 
     def spin_once(self, timeout_s: float = 0.02) -> int:
         """Wait up to ``timeout_s`` for hot messages, dispatch them; returns how many this loop dispatched."""
@@ -64,30 +79,24 @@ class HotLoop:
         n = 0
         timer_due = False
         if self._subs:
-            with ExitStack() as stack:
+            ws = self._ws
+            ws.clear_entities()
+            for s in self._subs:
+                ws.add_subscription(s.handle)
+            for t in self._timers:
+                ws.add_timer(t.handle)
+            ws.add_guard_condition(self._sigint.handle)
+            ws.wait(int(timeout_s * 1e9))
+            timer_due = bool(self._timers) and bool(ws.get_ready_entities("timer"))
+            ready = ws.get_ready_entities("subscription")
+            if ready:
                 for s in self._subs:
-                    stack.enter_context(s.handle)
-                for t in self._timers:
-                    stack.enter_context(t.handle)
-                stack.enter_context(self._sigint.handle)
-                stack.enter_context(self.node.context.handle)
-                ws = self._ws
-                ws.clear_entities()
-                for s in self._subs:
-                    ws.add_subscription(s.handle)
-                for t in self._timers:
-                    ws.add_timer(t.handle)
-                ws.add_guard_condition(self._sigint.handle)
-                ws.wait(int(timeout_s * 1e9))
-                timer_due = bool(self._timers) and bool(ws.get_ready_entities("timer"))
-                ready = ws.get_ready_entities("subscription")
-                if ready:
-                    for s in self._subs:
-                        if s.handle.pointer not in ready:
-                            continue
+                    if s.handle.pointer not in ready:
+                        continue
+                    for _ in range(self.max_batch):   # everything queued on this topic, bounded
                         got = s.handle.take_message(s.msg_type, s.raw)
                         if got is None:
-                            continue
+                            break
                         if s._callback_type is Subscription.CallbackType.WithMessageInfo:
                             s.callback(*got)
                         else:
@@ -117,6 +126,7 @@ class HotLoop:
         return ran
 
     def destroy(self) -> None:
+        self._release()
         try:
             self._sigint.destroy()
         except Exception:  # noqa: BLE001 - already gone with the context

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 
 from catalyst_node.core import CatalystModel, RunningMeans
 
@@ -117,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         node.node.get_logger().info(f"catalyst_node: afr_source={node.afr_source}, exclude_flags={node.exclude_flags}")
         hot = HotLoop(ex, node.node, ("/engine/state",))   # lean per-step wait (afr_hil_spin: why)
         while rclpy.ok():
-            hot.spin_once(0.05)
+            if hot.spin_once(0.05):
+                time.sleep(0.004)   # no lockstep peer: let states queue up and take them in batches (fewer wakes)
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     except ValueError as exc:

@@ -89,8 +89,13 @@ class DriveCycleNode(Node):
                                f"{self.profile.duration_s:g} s), mode {self.mode}, {rate:g} Hz")
 
     # ------------------------------------------------------------------------------------------
-    def _publish(self, step: int, cmd: InputCommand) -> None:
-        stamp = self.get_clock().now().to_msg()
+    def _stamp(self, state: EngineState | None):
+        """Lockstep: the answered step's simulated time (the plant's stamp); real time: the node's clock."""
+        if self.mode == "lockstep" and state is not None:
+            return state.header.stamp
+        return self.get_clock().now().to_msg()
+
+    def _publish(self, step: int, cmd: InputCommand, stamp) -> None:
         t = ThrottleCommand()
         t.header.stamp = stamp
         t.step = step
@@ -106,9 +111,10 @@ class DriveCycleNode(Node):
         self.pub_throttle.publish(t)
         self.pub_load.publish(ld)
 
-    def _vehicle_msg(self, step: int, time_s: float, cmd: InputCommand | None, finished: bool) -> VehicleState:
+    def _vehicle_msg(self, step: int, time_s: float, cmd: InputCommand | None, finished: bool,
+                     stamp) -> VehicleState:
         m = VehicleState()
-        m.header.stamp = self.get_clock().now().to_msg()
+        m.header.stamp = stamp
         m.step = step
         m.time_s = float(time_s)
         m.cycle_finished = finished
@@ -133,9 +139,10 @@ class DriveCycleNode(Node):
             outputs = SimpleNamespace(omega_rad_s=850.0 * RPM_TO_RAD_S, torque_brake_nm=None)
         cmd = self.profile.command(step, time_s, None, outputs)
         self.last_cmd = cmd
-        self._publish(step, cmd)
+        stamp = self._stamp(state)
+        self._publish(step, cmd, stamp)
         finished = time_s + 0.5 * self.dt_s >= self.profile.duration_s
-        self.pub_vehicle.publish(self._vehicle_msg(step, time_s, cmd, finished))
+        self.pub_vehicle.publish(self._vehicle_msg(step, time_s, cmd, finished, stamp))
         if finished:
             self._finish(step, time_s)
 
@@ -146,7 +153,7 @@ class DriveCycleNode(Node):
         k = int(msg.step)
         if self.last_step is not None and k <= self.last_step:
             if k == self.last_step and self.last_cmd is not None:
-                self._publish(k, self.last_cmd)          # repeated step: same answer, profile not advanced
+                self._publish(k, self.last_cmd, self._stamp(msg))   # repeated step: same answer, not advanced
             return
         self.last_step = k
         self._answer(k, float(msg.time_s), msg)

@@ -60,6 +60,9 @@ PARAMS = {
     "injector_timeout_s": (0.25, "lockstep: wall time to wait for the injector command of a step [s]"),
     "republish_s": (2.0, "lockstep: re-publish step k if no command arrived for it within this time [s]"),
     "wait_for_peers_s": (15.0, "wait this long for subscribers/publishers to match before starting [s]"),
+    "min_state_readers": (1, "lockstep: start only when /engine/state has this many matched readers (the bench "
+                             "counts its recorder, catalyst and input node, so no reader misses step 0)"),
+    "min_sensors_readers": (1, "lockstep: the same for /engine/sensors (controllers + recorder)"),
     "duration_s": (0.0, "stop after this simulated time [s]; 0 = run until shut down"),
     "spark_at_mbt": (True, "spark at MBT (Eqs 3.36-3.38); false = use spark_advance_deg"),
     "spark_advance_deg": (15.0, "fixed spark advance when spark_at_mbt is false [deg BTDC]"),
@@ -97,7 +100,7 @@ class EnginePlantNode(Node):
         if self.n_phys < 1 or abs(self.n_phys * dt - self.period_s) > 1e-9:
             raise ParameterError(f"publish_rate_hz: period {self.period_s} s is not a whole number of "
                                  f"{dt} s physics steps")
-        for n in ("watchdog_steps", "diagnostics_every_steps"):
+        for n in ("watchdog_steps", "diagnostics_every_steps", "min_state_readers", "min_sensors_readers"):
             if int(g(n)) < 1:
                 raise ParameterError(f"{n}: must be >= 1, got {g(n)}")
         for n in ("injector_timeout_s", "republish_s", "wait_for_peers_s", "duration_s"):
@@ -122,6 +125,8 @@ class EnginePlantNode(Node):
         self.republish_s = float(g("republish_s"))
         self.wait_for_peers_s = float(g("wait_for_peers_s"))
         self.diag_every = int(g("diagnostics_every_steps"))
+        self.min_state_readers = int(g("min_state_readers"))
+        self.min_sensors_readers = int(g("min_sensors_readers"))
 
         # latest commands (real time) and per-step commands (lockstep)
         self.throttle_deg = float(g("initial_throttle_deg"))
@@ -285,8 +290,10 @@ class EnginePlantNode(Node):
         """Block until the state/sensor readers and command writers are matched (or the timeout)."""
         t0 = time.monotonic()
         while rclpy.ok():
-            have_inputs = self.pub_state.get_subscription_count() > 0 and self._count_pub("/plant/throttle_cmd") > 0
-            have_ctrl = self.pub_sensors.get_subscription_count() > 0 and self._count_pub("/plant/injector_cmd") > 0
+            have_inputs = (self.pub_state.get_subscription_count() >= self.min_state_readers
+                           and self._count_pub("/plant/throttle_cmd") > 0)
+            have_ctrl = (self.pub_sensors.get_subscription_count() >= self.min_sensors_readers
+                         and self._count_pub("/plant/injector_cmd") > 0)
             if have_inputs and have_ctrl:
                 return
             if time.monotonic() - t0 > self.wait_for_peers_s:

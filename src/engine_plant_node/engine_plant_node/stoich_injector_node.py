@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from afr_hil_msgs.msg import EcuSensors, InjectorCommand
+from afr_hil_spin import HotLoop
 
 CONTROLLER_NAME = "stoich_ff"
 AFR_STOICH_DEFAULT = 14.7          # gasoline stoichiometric AFR [-]
@@ -123,8 +124,12 @@ def main(args=None) -> int:
         print(f"stoich_injector_node: invalid parameter: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 2
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    hot = HotLoop(executor, node, ("/engine/sensors",))   # lean per-step wait (afr_hil_spin: why)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            hot.spin_once(0.05)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     except Exception:

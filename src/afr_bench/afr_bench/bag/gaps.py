@@ -51,9 +51,14 @@ class StepTracker:
             lo, hi = int(u[0]), int(u[-1])
             union_lo = lo if union_lo is None else min(union_lo, lo)
             union_hi = hi if union_hi is None else max(union_hi, hi)
-            # Periodic topics (e.g. /plant/diagnostics every 100 steps): the expected grid has the stride of the
-            # greatest common divisor of the step differences.
-            stride = int(np.gcd.reduce(np.diff(u))) if u.size > 2 else 1
+            # Periodic topics (e.g. /plant/diagnostics every 100 steps): the expected grid's stride is the most
+            # common step difference, so an off-grid extra (the plant's final diagnostics at the last step) does
+            # not make every step expected.
+            if u.size > 2:
+                vals, counts = np.unique(np.diff(u), return_counts=True)
+                stride = int(vals[np.argmax(counts)])
+            else:
+                stride = 1
             stride = max(stride, 1)
             full = np.arange(lo, hi + 1, stride, dtype=np.int64)
             missing = np.setdiff1d(full, u, assume_unique=True)

@@ -166,7 +166,7 @@ class Recorder:
             if draining_since is not None and (now - last_msg >= drain_idle_s or now - draining_since >= drain_max_s):
                 return
             if not n:
-                time.sleep(0.002)
+                time.sleep(0.005)   # batches of ~5 ms: fewer wake-ups; the writers keep 20 s of history
 
     def finish(self) -> dict:
         rep = self.tracker.report()

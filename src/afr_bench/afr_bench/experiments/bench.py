@@ -168,8 +168,11 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                     return outcome
             phases["peers_ready"] = time.monotonic() - t0
             time.sleep(discovery_s)   # let the recorder and the catalyst match the other participants
+            # every reader of the state (input node, catalyst, recorder) and of the sensors (controllers,
+            # recorder) matched before step 0: under load a fixed discovery pause was not always enough
+            readers = {"min_state_readers": 3, "min_sensors_readers": len(ctrls) + 1}
             plant = start("plant", node_cmd("engine_plant_node", "engine_plant_node", "engine_plant",
-                                            {"mode": "lockstep", **plant_params}))
+                                            {"mode": "lockstep", **readers, **plant_params}))
             err = during(dom, env) if during is not None else None
             deadline = time.monotonic() + timeout_s
             phases["plant_started"] = time.monotonic() - t0

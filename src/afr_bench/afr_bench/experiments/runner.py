@@ -1,12 +1,13 @@
 """``afr-bench experiments``: the thesis's controller comparison on the distributed bench (issue 7).
 
     afr-bench experiments [--quick] [--out out/experiments] [--bags bags] [--only NAME ...] [--controllers C ...]
-                          [--jobs 2] [--report-only] [--no-figures]
+                          [--jobs 3] [--report-only] [--no-figures]
 
 Each run (specs.expand) is one lockstep bench (bench.run_bench: plant, input node, controller, catalyst and
 recorder as OS processes, a ROS domain of its own), recorded to ``<bags>/<experiment>/[<test>/]<controller>/``.
-Independent runs go ``--jobs`` at a time (default 2, the machine's cores), longest first. Then, per test, the
-bags of all controllers go through ``afr_bench.report.build_report`` (figures + report.md + metrics.json under
+Independent runs go ``--jobs`` at a time (default 3: on the 2-core machine 3 runs make ~9 simulated s per wall
+second against ~8 with 2, bench/suite_run_bench.py), longest first. Then, per test, the bags of all
+controllers go through ``afr_bench.report.build_report`` (figures + report.md + metrics.json under
 ``<out>/<experiment>/<test>/``; metrics from afr_bench.metrics, fuel-cut and stall steps excluded), and the
 tables (tables.py, thesis values alongside) are written to ``<out>/tables.md`` and ``<out>/tables.csv``, with
 ``<out>/runs.json`` (per run: ok, wall time, domain, lossless bag) and the suite's wall time.
@@ -295,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="+", metavar="C", help=f"subset of {', '.join(specs.CONTROLLERS)}")
     ap.add_argument("--all-controllers", action="store_true",
                     help="drive cycles with all five controllers (default: the thesis's PID, fuzzy PID, NN)")
-    ap.add_argument("--jobs", type=int, default=2, help="runs in parallel (each on its own ROS domain; default 2)")
+    ap.add_argument("--jobs", type=int, default=3, help="runs in parallel (each on its own ROS domain; default 3)")
     ap.add_argument("--report-only", action="store_true", help="only rebuild reports/tables from existing bags")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
     a = ap.parse_args(argv)

@@ -13,6 +13,8 @@ engine_plant:
     injector_timeout_s: 0.25     # lockstep: wait for the injector command of a step [s]
     republish_s: 2.0             # lockstep: re-publish a step nobody answered [s]
     wait_for_peers_s: 15.0
+    min_state_readers: 1         # lockstep: matched /engine/state readers needed before step 0
+    min_sensors_readers: 1       # lockstep: matched /engine/sensors readers needed before step 0
     duration_s: 0.0              # 0 = until shut down
     spark_at_mbt: true
     spark_advance_deg: 15.0
