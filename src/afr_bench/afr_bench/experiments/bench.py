@@ -126,7 +126,7 @@ def _plant_progress_s(plant: procs.NodeProcess) -> float | None:
 
 def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], drive: NodeLaunch,
               plant_params: dict, timeout_s: float, during: Callable[[int, dict], str | None] | None = None,
-              discovery_s: float = 2.0, on_progress: Callable[[float], None] | None = None,
+              discovery_s: float = 0.5, on_progress: Callable[[float], None] | None = None,
               abort: threading.Event | None = None) -> RunOutcome:
     """Run one lockstep bench (see module docstring); ``bag`` must not exist yet.
 
@@ -167,7 +167,10 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                     outcome.message = f"{p.name} did not start ({procs.describe_exit(p.poll())})"
                     return outcome
             phases["peers_ready"] = time.monotonic() - t0
-            time.sleep(discovery_s)   # let the recorder and the catalyst match the other participants
+            # A short pause for the recorder to see the other participants; the plant itself then waits until
+            # every reader of its state and sensors is matched (min_*_readers below), and its own start-up
+            # (imports, compiled kernels: ~2 s) gives discovery more time before step 0.
+            time.sleep(discovery_s)
             # every reader of the state (input node, catalyst, recorder) and of the sensors (controllers,
             # recorder) matched before step 0: under load a fixed discovery pause was not always enough
             readers = {"min_state_readers": 3, "min_sensors_readers": len(ctrls) + 1}
