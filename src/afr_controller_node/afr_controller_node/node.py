@@ -401,15 +401,18 @@ def main(argv: list[str] | None = None) -> int:
             if node.ctrl is not None and not node._live_active_peers():
                 node.trigger_activate()
         t_once = node.create_timer(1.0, _try_activate)  # let discovery deliver the latched peer statuses first
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    # the per-step topics through a lean wait set; services, timers and status through the executor (afr_hil_spin)
-    hot = HotLoop(executor, node, ("/engine/sensors", "/plant/injector_cmd"))
-    try:
+    try:   # a signal may shut the context down at any point from here (then any rclpy call raises)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # the per-step topics through a lean wait set; services, timers, status through the executor (afr_hil_spin)
+        hot = HotLoop(executor, node, ("/engine/sensors", "/plant/injector_cmd"))
         while rclpy.ok():
             hot.spin_once(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - RCLError/RuntimeError from a call the shutdown interrupted: a clean stop
+        if rclpy.ok():
+            raise
     finally:
         try:
             node.destroy_node()

@@ -124,10 +124,10 @@ def main(args=None) -> int:
         print(f"stoich_injector_node: invalid parameter: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 2
-    executor = rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
-    hot = HotLoop(executor, node, ("/engine/sensors",))   # lean per-step wait (afr_hil_spin: why)
-    try:
+    try:   # a signal may shut the context down at any point from here: the except clauses below
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        hot = HotLoop(executor, node, ("/engine/sensors",))   # lean per-step wait (afr_hil_spin: why)
         while rclpy.ok():
             hot.spin_once(0.05)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
