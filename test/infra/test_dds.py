@@ -6,20 +6,13 @@ step with its cached answer and ignores stale steps (ARCHITECTURE.md lockstep ru
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import pytest
+from proc_result import result_of as _result
 
 NODES = Path(__file__).resolve().parent / "nodes"
-
-
-def _result(proc) -> dict:
-    for line in reversed(proc.log_text().splitlines()):
-        if line.startswith("RESULT "):
-            return json.loads(line[len("RESULT "):])
-    raise AssertionError(f"{proc.name} printed no RESULT line:\n{proc.log_text()[-3000:]}")
 
 
 @pytest.mark.dds

@@ -1,29 +1,23 @@
 """afr_hil_spin.HotLoop between two real processes (the nodes' per-step wait; Fast DDS on a unique domain).
 
 Success means: a lockstep ping-pong of 500 messages through the hot subscription is echoed 500 of 500 times, in
-order, all dispatched by the lean loop; the entities it does not wait on itself still work through the executor
+order, at least 90 % of them dispatched by the lean loop (the executor's housekeeping may take a few, and calls
+the same callback); the entities it does not wait on itself still work through the executor
 housekeeping -- a non-hot subscription gets 20 of 20, the 50 ms timer keeps firing (at least half its nominal
 count over the node's lifetime: housekeeping runs whenever a timer is due), the node's built-in parameter service
 answers; and SIGINT stops the loop (exit 0 within the fixture's 5 s).
 """
 from __future__ import annotations
 
-import json
 import signal
 import sys
 import time
 from pathlib import Path
 
 import pytest
+from proc_result import result_of as _result
 
 NODES = Path(__file__).resolve().parent / "nodes"
-
-
-def _result(proc) -> dict:
-    for line in reversed(proc.log_text().splitlines()):
-        if line.startswith("RESULT "):
-            return json.loads(line[len("RESULT "):])
-    raise AssertionError(f"{proc.name} printed no RESULT line:\n{proc.log_text()[-3000:]}")
 
 
 @pytest.mark.dds
