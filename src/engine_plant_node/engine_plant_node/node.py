@@ -339,6 +339,10 @@ class EnginePlantNode(Node):
                     self.injector_timeout_s, FIRST_ANSWER_TIMEOUT_S)
                 if expect and now - t_inputs < timeout:
                     continue
+                if expect:   # the controller exists but did not answer in time: this step holds the last command
+                    self._warn("held", f"step {k}: no injector command within {timeout:g} s: the injector watchdog "
+                                       f"holds the last command (then falls back); the run is no longer "
+                                       f"deterministic (injector_timeout_s)")
             t0 = time.monotonic()
             self._advance(self.step_throttle.pop(k), self.step_load.pop(k), self.step_fuel.pop(k, None))
             for d in (self.step_throttle, self.step_load, self.step_fuel):
@@ -396,7 +400,8 @@ class EnginePlantNode(Node):
         self.get_logger().info(
             f"finished at step {self.k} (t = {sim_t:.2f} s simulated in {wall:.2f} s wall = {ratio:.2f}x real "
             f"time): rejected {self.rejected}, clamped "
-            f"{self.clamped}, watchdog activations {self.watchdog.activations}, missed deadlines "
+            f"{self.clamped}, watchdog activations {self.watchdog.activations}, held injector steps "
+            f"{self.watchdog.held}, missed deadlines "
             f"{sm['missed_deadlines']}, step compute p50 {sm['compute_p50_ms']:.3f} ms p99 "
             f"{sm['compute_p99_ms']:.3f} ms, lateness p99 {sm['lateness_p99_ms']:.3f} ms")
         if self.mode == "lockstep":

@@ -173,7 +173,9 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
             time.sleep(discovery_s)
             # every reader of the state (input node, catalyst, recorder) and of the sensors (controllers,
             # recorder) matched before step 0: under load a fixed discovery pause was not always enough
-            readers = {"min_state_readers": 3, "min_sensors_readers": len(ctrls) + 1}
+            # and a generous injector wait: a controller starved of CPU for 0.25 s (15 processes on 2 cores) made
+            # the plant hold the previous command for one step in 1 of 44 suite runs
+            readers = {"min_state_readers": 3, "min_sensors_readers": len(ctrls) + 1, "injector_timeout_s": 2.0}
             plant = start("plant", node_cmd("engine_plant_node", "engine_plant_node", "engine_plant",
                                             {"mode": "lockstep", **readers, **plant_params}))
             err = during(dom, env) if during is not None else None
@@ -230,6 +232,11 @@ def run_bench(bag: Path, log_dir: Path, *, controllers: Sequence[NodeLaunch], dr
                     outcome.message += f"; {p.name} did not stop cleanly ({procs.describe_exit(p.poll())})"
             m = re.search(r"watchdog activations (\d+)", plant.log_text())
             outcome.extra["watchdog_activations"] = int(m.group(1)) if m else None
+            m = re.search(r"held injector steps (\d+)", plant.log_text())
+            outcome.extra["held_injector_steps"] = int(m.group(1)) if m else None
+            if outcome.extra["held_injector_steps"]:
+                # a late controller answer: that step applied the previous command (not deterministic)
+                outcome.message += f"; {outcome.extra['held_injector_steps']} step(s) held the last injector command"
             m = re.search(r"= ([0-9.]+)x real time", plant.log_text())
             outcome.extra["real_time_factor"] = float(m.group(1)) if m else None
             if (outcome.extra["watchdog_activations"] or 0) > 1:

@@ -153,7 +153,8 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
                     if on_result is not None:
                         on_result(res)
                     advance_bar()
-                    flag = "ok" if res["ok"] else f"FAILED: {res['message']}"
+                    flag = ("ok" + (f" ({res['message']})" if res.get("message") else "")) if res["ok"] \
+                        else f"FAILED: {res['message']}"
                     bar.write(f"[experiments] {res['key']}: {flag} ({res['wall_s']:.1f} s wall, domain "
                               f"{res['domain']}, lossless bag: {res['lossless']})")
             except KeyboardInterrupt:

@@ -15,6 +15,7 @@ class InjectorWatchdog:
     missed: int = 0
     active: bool = False
     activations: int = 0
+    held: int = 0             # steps that applied the previous command (no command of their own, not yet fallback)
     last_kg_s: float | None = None
     last_source: str = ""
     history: list = field(default_factory=list, repr=False)
@@ -36,6 +37,7 @@ class InjectorWatchdog:
                 self.activations += 1
             self.active = True
             return fallback_kg_s, "watchdog"
+        self.held += 1
         return self.last_kg_s, self.last_source
 
 
