@@ -404,8 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     try:   # a signal may shut the context down at any point from here (then any rclpy call raises)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # the per-step topics through a lean wait set; services, timers, status through the executor (afr_hil_spin)
-        hot = HotLoop(executor, node, ("/engine/sensors", "/plant/injector_cmd"))
+        # the per-step topics and the hand-over status through a lean wait set, services and timers through the
+        # executor every 20 ms (afr_hil_spin); a late status or switch request left real-time steps unanswered
+        hot = HotLoop(executor, node, ("/engine/sensors", "/plant/injector_cmd", "/controller/status"),
+                      housekeeping_s=0.02)
         while rclpy.ok():
             hot.spin_once(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):

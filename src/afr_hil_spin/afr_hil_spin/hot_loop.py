@@ -5,11 +5,11 @@ Why: ``SingleThreadedExecutor.spin_once`` rebuilds its wait set from every entit
 In a lockstep ping-pong between two processes on this machine that costs ~470 us wall / 224 us CPU per round trip,
 against ~95 us / 47 us with this loop (bench/spin_bench.py); a bench step is several such hops.
 
-What it does per ``spin_once(timeout_s)``: adds the hot subscriptions, the node's timers and a SIGINT guard
-condition to a wait set made once, waits, takes every ready hot message and calls the subscription's own
+What it does per ``spin_once(timeout_s)``: adds the hot subscriptions, the node's timers, services and clients and
+a SIGINT guard condition to a wait set made once, waits, takes every ready hot message and calls the subscription's own
 callback. Everything else -- due timers, services, parameter events, other subscriptions -- is served by the
-executor (everything ready, up to ``max_callbacks``, without waiting) when a timer is due, after every wait that
-took nothing, and at least every ``housekeeping_s`` (50 ms), so nothing starves; a hot message that the executor happens
+executor (everything ready, up to ``max_callbacks``, without waiting) when a timer, service request or client
+response is ready (so a live controller hand-over is not delayed), after every wait that took nothing, and at least every ``housekeeping_s`` (50 ms), so nothing starves; a hot message that the executor happens
 to take goes to the same callback. Uses rclpy's wait-set binding as ``rclpy.wait_for_message``
 does; single-threaded use only (the node's executor must not spin in another thread).
 """
@@ -41,6 +41,8 @@ class HotLoop:
         self._key: tuple = ()
         self._subs: list[Subscription] = []
         self._timers: list = []
+        self._services: list = []
+        self._clients: list = []
         self._ws = None
         self._stack: ExitStack | None = None
         self._next_housekeeping = 0.0
@@ -54,19 +56,21 @@ class HotLoop:
         late). The handles stay entered between spins (no per-message context managers); a subscription the node
         destroys meanwhile is released here, and rclpy destroys it then."""
         subs, timers = list(self.node.subscriptions), list(self.node.timers)
-        key = tuple(id(s) for s in subs) + (None,) + tuple(id(t) for t in timers)
+        services, clients = list(self.node.services), list(self.node.clients)
+        key = tuple(id(e) for group in (subs, timers, services, clients) for e in (*group, None))
         if key == self._key:
             return
         self._release()
         self._key = key
         self._subs = [s for s in subs if self.topics is None or s.topic_name in self.topics]
-        self._timers = timers
+        self._timers, self._services, self._clients = timers, services, clients
         stack = ExitStack()
-        for e in (*self._subs, *self._timers, self._sigint):
+        for e in (*self._subs, *self._timers, *self._services, *self._clients, self._sigint):
             stack.enter_context(e.handle)
         stack.enter_context(self.node.context.handle)
         self._stack = stack
-        self._ws = _rclpy.WaitSet(len(self._subs), 1, len(timers), 0, 0, 0, self.node.context.handle)
+        self._ws = _rclpy.WaitSet(len(self._subs), 1, len(timers), len(clients), len(services), 0,
+                                  self.node.context.handle)
 
     def _release(self) -> None:
         if self._stack is not None:
@@ -85,9 +89,16 @@ class HotLoop:
                 ws.add_subscription(s.handle)
             for t in self._timers:
                 ws.add_timer(t.handle)
+            for c in self._clients:
+                ws.add_client(c.handle)
+            for v in self._services:
+                ws.add_service(v.handle)
             ws.add_guard_condition(self._sigint.handle)
             ws.wait(int(timeout_s * 1e9))
-            timer_due = bool(self._timers) and bool(ws.get_ready_entities("timer"))
+            # a due timer, a service request or a client response: the executor serves it now
+            timer_due = bool((self._timers and ws.get_ready_entities("timer"))
+                             or (self._services and ws.get_ready_entities("service"))
+                             or (self._clients and ws.get_ready_entities("client")))
             ready = ws.get_ready_entities("subscription")
             if ready:
                 for s in self._subs:
