@@ -401,6 +401,7 @@ def main(argv: list[str] | None = None) -> int:
             if node.ctrl is not None and not node._live_active_peers():
                 node.trigger_activate()
         t_once = node.create_timer(1.0, _try_activate)  # let discovery deliver the latched peer statuses first
+    hot = None
     try:   # a signal may shut the context down at any point from here (then any rclpy call raises)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -417,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
     finally:
         try:
+            if hot is not None:
+                hot.destroy()   # release the held handles before the node's entities go
             node.destroy_node()
         finally:
             if rclpy.ok():

@@ -137,8 +137,10 @@ class HotLoop:
         return ran
 
     def destroy(self) -> None:
-        self._release()
+        """Release the held handles and the SIGINT guard condition (call before the node is destroyed)."""
         try:
+            self._release()
             self._sigint.destroy()
         except Exception:  # noqa: BLE001 - already gone with the context
             pass
+        self._key = ()

@@ -111,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = None
+    hot = None
     try:
         node = CatalystNode()
         ex = SingleThreadedExecutor()
@@ -129,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         if "context" not in str(exc).lower():
             raise
     finally:
+        if hot is not None:
+            hot.destroy()   # release the held handles before the node's entities go
         if node is not None:
             m = node.means.means()
             print(f"catalyst_node: {m.samples} samples, means NOx {m.nox_pct:.3f} % HC {m.hc_pct:.3f} % "

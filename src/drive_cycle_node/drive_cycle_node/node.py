@@ -182,6 +182,7 @@ class DriveCycleNode(Node):
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
+    hot = None
     rc = 0
     try:
         node = DriveCycleNode()
@@ -204,6 +205,8 @@ def main(args=None) -> int:
             raise
         rc = 0
     finally:
+        if hot is not None:
+            hot.destroy()   # release the held handles before the node's entities go
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

@@ -309,7 +309,8 @@ class EnginePlantNode(Node):
         """The per-step inputs through a lean wait set; the rest (parameters, services) through the executor.
 
         rclpy's executor rebuilds its wait set for every message (afr_hil_spin: ~0.45 ms a lockstep hop here)."""
-        return HotLoop(executor, self, ("/plant/throttle_cmd", "/plant/load_cmd", "/plant/injector_cmd"))
+        self._hot = HotLoop(executor, self, ("/plant/throttle_cmd", "/plant/load_cmd", "/plant/injector_cmd"))
+        return self._hot
 
     def run_lockstep(self, executor) -> None:
         self.wait_for_peers(executor)
@@ -440,6 +441,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     finally:
         if node is not None:
+            if getattr(node, "_hot", None) is not None:
+                node._hot.destroy()   # release the held handles before the node's entities go
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -124,6 +124,7 @@ def main(args=None) -> int:
         print(f"stoich_injector_node: invalid parameter: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 2
+    hot = None
     try:   # a signal may shut the context down at any point from here: the except clauses below
         executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
@@ -144,6 +145,8 @@ def main(args=None) -> int:
             node.get_logger().info(summary)
         else:  # a signal already shut the context down: /rosout is gone, the console is not
             print(f"[stoich_injector] {summary}", file=sys.stderr, flush=True)
+        if hot is not None:
+            hot.destroy()   # release the held handles before the node's entities go
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

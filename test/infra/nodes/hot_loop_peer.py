@@ -43,6 +43,7 @@ def echo() -> int:
             hot.spin_once(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    hot.destroy()
     p = got["pings"]
     print("RESULT " + json.dumps({"pings": len(p), "in_order": p == sorted(p), "other": got["other"],
                                   "ticks": got["ticks"], "elapsed_s": time.monotonic() - t0,

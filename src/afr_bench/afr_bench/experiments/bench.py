@@ -46,6 +46,14 @@ class RunOutcome:
     extra: dict = field(default_factory=dict)
 
 
+def repo_root() -> Path:
+    """The source tree (editable install: where docs/ARCHITECTURE.md is), else the working directory."""
+    for p in Path(__file__).resolve().parents:
+        if (p / "docs" / "ARCHITECTURE.md").is_file():
+            return p
+    return Path.cwd()
+
+
 def _params_args(params: dict) -> list[str]:
     out: list[str] = []
     for k, v in params.items():

@@ -26,13 +26,6 @@ from afr_bench import procs
 from . import bench
 
 
-def _repo_root() -> Path:
-    for p in Path(__file__).resolve().parents:
-        if (p / "docs" / "ARCHITECTURE.md").is_file():
-            return p
-    return Path.cwd()
-
-
 def load_demo(path: Path) -> dict:
     """The demo bench from a scenario YAML (validated by afr_bench.cli.load_scenario)."""
     from afr_bench.cli import load_scenario
@@ -96,7 +89,7 @@ def check_swap(bag: Path, before: str, after: str, at_step: int) -> tuple[bool, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    root = _repo_root()
+    root = bench.repo_root()
     ap = argparse.ArgumentParser(prog="afr-bench demo", description="drive cycle + live controller swap + report")
     ap.add_argument("--scenario", type=Path, default=root / "scenarios" / "demo_cycle.yaml")
     ap.add_argument("--out", type=Path, default=root / "out" / "demo", help="report directory")

@@ -30,13 +30,6 @@ from pathlib import Path
 from . import bench, specs, tables
 
 
-def _repo_root() -> Path:
-    for p in Path(__file__).resolve().parents:
-        if (p / "docs" / "ARCHITECTURE.md").is_file():
-            return p
-    return Path.cwd()
-
-
 def _is_bag_dir(p: Path) -> bool:
     return p.is_dir() and (any(p.glob("*.mcap")) or (p / "metadata.yaml").is_file() or not any(p.iterdir()))
 
@@ -301,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report-only", action="store_true", help="only rebuild reports/tables from existing bags")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
     a = ap.parse_args(argv)
-    root = _repo_root()
+    root = bench.repo_root()
     exps = specs.quick_experiments() if a.quick else dict(specs.EXPERIMENTS)
     if a.all_controllers and "cycles" in exps and not a.quick:
         c = exps["cycles"]
