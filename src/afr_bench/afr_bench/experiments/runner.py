@@ -96,6 +96,10 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
     lock = threading.Lock()
     abort = threading.Event()          # Ctrl-C: running benches stop in order (bags closed), queued runs are dropped
 
+    def failed(r: specs.RunSpec, message: str) -> dict:   # a run that produced no bench outcome
+        return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
+                "message": message, "lossless": None, "sim_s": r.test.duration_s}
+
     def job(r: specs.RunSpec) -> dict:
         with lock:
             running[r.key] = time.monotonic()
@@ -105,12 +109,10 @@ def run_all(runs: list[specs.RunSpec], bags_root: Path, out: Path, jobs: int,
                 partial[r.key] = min(sim_s, r.test.duration_s)
         try:
             if abort.is_set():
-                return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
-                        "message": "interrupted before it started", "lossless": None, "sim_s": r.test.duration_s}
+                return failed(r, "interrupted before it started")
             return execute_run(r, bags_root, out, on_progress=progress, abort=abort)
         except Exception as exc:   # a broken run must not stop the suite; it is reported
-            return {"key": r.key, "ok": False, "bag": str(r.bag_dir(bags_root)), "wall_s": 0.0, "domain": None,
-                    "message": f"{type(exc).__name__}: {exc}", "lossless": None, "sim_s": r.test.duration_s}
+            return failed(r, f"{type(exc).__name__}: {exc}")
         finally:
             with lock:
                 running.pop(r.key, None)
