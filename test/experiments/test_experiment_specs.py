@@ -86,3 +86,23 @@ def test_demo_scenario():
     assert d["at_step"] * 0.01 == pytest.approx(d["plant"]["duration_s"] / 2)   # swap halfway
     kinds = {n.name: n.parameters["controller"] for n in d["controllers"]}
     assert kinds[d["active"]] == "pid" and kinds[d["target"]] in ("fuzzy_pid", "nn")
+
+
+def test_pulse_profiles_step_at_every_edge_and_hold_the_speed():
+    from drive_cycle_node.core.profiles import CsvProfile
+
+    from afr_bench.experiments import specs
+
+    for key, (rpm, low, high) in specs.PULSE_TESTS.items():
+        p = CsvProfile(specs.pulse_csv(key), name=key)
+        edges = specs.pulse_edges_s()
+        assert len(edges) == 6 and edges[0] == 10.0 and p.duration_s == pytest.approx(edges[-1] + 6.0)
+        level = low
+        for e in edges:
+            nxt = high if level == low else low
+            assert p.command(0, e - 0.01).throttle_deg == pytest.approx(level)   # the step before the edge
+            assert p.command(0, e).throttle_deg == pytest.approx(nxt)            # from the edge's step on
+            level = nxt
+        assert p.command(0, 33.0).speed_setpoint_rpm == rpm and p.command(0, 33.0).load_mode == "speed"
+        test = next(t for t in specs.EXPERIMENTS["pulse"].tests if t.name == key)
+        assert test.edges_s == edges and test.plant["initial_throttle_deg"] == low

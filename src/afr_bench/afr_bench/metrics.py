@@ -262,6 +262,9 @@ class RunMetrics:
     afr_mean: float
     efficiencies: MeanEfficiencies | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    # throttle pulse test (issue 13): max |mu| from 1 s to 5 s after every edge, and the largest peak |mu|
+    pulse_settled_mu_pct: float | None = None
+    pulse_peak_mu_pct: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -325,6 +328,37 @@ def compute_run_metrics(name: str, time_s, afr, target, *, stoich_afr: float = S
         efficiencies=eff, notes=tuple(notes))
 
 
+@dataclass(frozen=True)
+class PulseEdge:
+    time_s: float
+    peak_mu_pct: float        # max |mu| from the edge to the next edge (or the record's end) [%]
+    settled_mu_pct: float     # max |mu| over [edge + settle_from_s, edge + settle_to_s] [%]
+
+
+def pulse_edge_metrics(time_s, afr, target, edges_s: Sequence[float], settle_from_s: float = 1.0,
+                       settle_to_s: float = 5.0, valid=None) -> list[PulseEdge]:
+    """Per throttle edge of the pulse test (issue 13): mu = AFR/AFR_d - 1 (= lambda/lambda_d - 1) in percent.
+
+    ``peak`` is max |mu| over [edge, next edge), ``settled`` max |mu| over [edge + 1 s, edge + 5 s] (a production
+    ECU holds about 1 % there). Samples flagged invalid (fuel cut, stall) are left out; an edge without a valid
+    sample in a window raises ValueError (the run does not answer the question)."""
+    t = _as_time(time_s)
+    y = _as_signal("afr", afr, t.size) if valid is None else np.asarray(afr, dtype=float)
+    r = _as_signal("target", target, t.size)
+    v = np.ones(t.size, dtype=bool) if valid is None else np.asarray(valid, dtype=bool) & np.isfinite(y)
+    mu = np.abs(y / r - 1.0) * 100.0
+    edges = sorted(float(e) for e in edges_s)
+    out = []
+    for i, e in enumerate(edges):
+        nxt = edges[i + 1] if i + 1 < len(edges) else np.inf
+        whole = v & (t >= e) & (t < nxt)
+        settled = v & (t >= e + settle_from_s) & (t <= e + settle_to_s)
+        if not whole.any() or not settled.any():
+            raise ValueError(f"pulse edge at {e} s: no valid sample in its windows")
+        out.append(PulseEdge(e, float(mu[whole].max()), float(mu[settled].max())))
+    return out
+
+
 def _fmt(x: float | None, spec: str) -> str:
     if x is None:
         return "–"
@@ -351,6 +385,9 @@ def markdown_table(rows: Sequence[RunMetrics]) -> str:
     add("up peak [AFR]", (_fmt(r.up_peak_afr, ".4f") for r in rows))
     add("down peak [AFR]", (_fmt(r.down_peak_afr, ".4f") for r in rows))
     add("AFR standard deviation [-]", (_fmt(r.afr_std, ".6f") for r in rows))
+    if any(r.pulse_peak_mu_pct is not None for r in rows):
+        add("pulse: max |μ| 1-5 s after an edge [%]", (_fmt(r.pulse_settled_mu_pct, ".3f") for r in rows))
+        add("pulse: peak |μ| [%]", (_fmt(r.pulse_peak_mu_pct, ".3f") for r in rows))
     if any(r.efficiencies is not None for r in rows):
         for lab, attr in (("NOx", "nox_pct"), ("HC", "hc_pct"), ("CO", "co_pct")):
             add(f"{lab} mean efficiency [%]",

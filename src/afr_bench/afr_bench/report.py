@@ -16,6 +16,7 @@ with running means; ``vehicle.png`` vehicle vs target speed (if recorded).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -149,7 +150,7 @@ def detect_disturbance(run: RunData, min_step_deg: float = 2.0) -> float | None:
 
 
 def run_metrics(run: RunData, target_afr: float, afr_source: str, t_disturbance_s, t_start_s, t_end_s,
-                include_fuel_cut: bool) -> M.RunMetrics:
+                include_fuel_cut: bool, pulse_edges_s: tuple = ()) -> M.RunMetrics:
     t = run.state["time_s"].astype(float)
     afr = afr_signal(run, afr_source)
     valid = np.isfinite(afr)
@@ -164,9 +165,16 @@ def run_metrics(run: RunData, target_afr: float, afr_source: str, t_disturbance_
             w = ok & (t >= (t_start_s if t_start_s is not None else -np.inf)) & (
                 t <= (t_end_s if t_end_s is not None else np.inf))
             kw = dict(nox_pct=eff[0][w], hc_pct=eff[1][w], co_pct=eff[2][w]) if w.any() else {}
-    return M.compute_run_metrics(run.name, t, afr, target_afr, stoich_afr=_stoich(run),
-                                 t_disturbance_s=t_disturbance_s, t_start_s=t_start_s, t_end_s=t_end_s,
-                                 valid=valid, **kw)
+    m = M.compute_run_metrics(run.name, t, afr, target_afr, stoich_afr=_stoich(run),
+                              t_disturbance_s=t_disturbance_s, t_start_s=t_start_s, t_end_s=t_end_s,
+                              valid=valid, **kw)
+    if pulse_edges_s:
+        edges = M.pulse_edge_metrics(t, afr, target_afr, pulse_edges_s, valid=valid)
+        m = dataclasses.replace(m, pulse_settled_mu_pct=max(e.settled_mu_pct for e in edges),
+                                pulse_peak_mu_pct=max(e.peak_mu_pct for e in edges),
+                                notes=m.notes + tuple(f"edge {e.time_s:g} s: peak {e.peak_mu_pct:.2f} %, "
+                                                      f"1-5 s {e.settled_mu_pct:.2f} %" for e in edges))
+    return m
 
 
 # ------------------------------------------------------------------------------------------------- figures

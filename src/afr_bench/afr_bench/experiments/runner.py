@@ -194,7 +194,8 @@ def write_test_report(runs, rep_dir: Path, t: specs.TestSpec, figures: bool):
 
     rep_dir.mkdir(parents=True, exist_ok=True)
     ts, te = t.window_s
-    rows = [report.run_metrics(r, t.desired_afr, "cylinder", t.disturbance_s, ts, te, False) for r in runs]
+    rows = [report.run_metrics(r, t.desired_afr, "cylinder", t.disturbance_s, ts, te, False, t.edges_s)
+            for r in runs]
     files = report.make_figures(runs, rep_dir, t.desired_afr, "cylinder") if figures else []
     lines = [f"# {t.name}: {', '.join(r.name for r in runs)}", "",
              *[f"- `{r.name}`: bag `{r.bag}`, controller `{r.controller or '?'}`, {r.state['step'].size} steps, "

@@ -99,6 +99,7 @@ class TestSpec:
     plant: dict = field(default_factory=dict)       # engine_plant_node parameters (settled start)
     drive: dict = field(default_factory=dict)       # drive_cycle_node parameters (gear_strategy)
     mapping: str = ""                       # how the thesis profile was mapped to this engine
+    edges_s: tuple[float, ...] = ()         # throttle edges of a pulse test (per-edge metrics)
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,53 @@ def section_6_6_csv(key: str) -> str:
     return "\n".join(rows) + "\n"
 
 
+# Throttle pulse test (issue 13): constant speed, throttle low <-> high, an edge every PULSE_PERIOD_S.
+# key -> (speed [rpm], low [deg], high [deg])
+PULSE_TESTS = {
+    "pulse_1000rpm": (1000.0, 8.8, 40.0),
+    "pulse_2000rpm": (2000.0, 12.0, 50.0),
+    "pulse_3000rpm": (3000.0, 15.0, 60.0),
+}
+PULSE_PERIOD_S = 10.0
+PULSE_EDGES = 6                 # edges at 10, 20, ..., 60 s: three tip-ins, three tip-outs
+PULSE_TAIL_S = 6.0              # after the last edge: its [edge + 1 s, edge + 5 s] window is inside the run
+
+
+def pulse_edges_s() -> tuple[float, ...]:
+    return tuple(PULSE_PERIOD_S * (i + 1) for i in range(PULSE_EDGES))
+
+
+def pulse_csv(key: str, dt_s: float = 0.01) -> str:
+    """CSV of a pulse test (time_s, throttle_deg, speed_rpm): low until the first edge, then a step to the other
+    level at every edge (the new level is commanded from the edge's control step on)."""
+    rpm, low, high = PULSE_TESTS[key]
+    rows = [f"# {key}: {rpm:g} rpm, throttle {low:g} <-> {high:g} deg, an edge every {PULSE_PERIOD_S:g} s "
+            "(afr_bench.experiments.specs)", "time_s,throttle_deg,speed_rpm", f"0.0,{low:g},{rpm:g}"]
+    level = low
+    for e in pulse_edges_s():
+        nxt = high if level == low else low
+        rows += [f"{e - dt_s:.4f},{level:g},{rpm:g}", f"{e:.4f},{nxt:g},{rpm:g}"]
+        level = nxt
+    rows.append(f"{pulse_edges_s()[-1] + PULSE_TAIL_S:.4f},{level:g},{rpm:g}")
+    return "\n".join(rows) + "\n"
+
+
+def _pulse_test(key: str) -> TestSpec:
+    rpm, low, high = PULSE_TESTS[key]
+    dur = pulse_edges_s()[-1] + PULSE_TAIL_S
+    return TestSpec(key, f"csv:{key}", dur, (5.0, dur), None, DEFAULT_AFR, _speed_start(low, rpm), {},
+                    f"issue 13 pulse test: {rpm:g} rpm held, {low:g} <-> {high:g} deg", pulse_edges_s())
+
+
+def _csv_text(key: str) -> str:
+    """The generated CSV profile of a ``csv:<key>`` scenario."""
+    if key in SECTION_6_6:
+        return section_6_6_csv(key)
+    if key in PULSE_TESTS:
+        return pulse_csv(key)
+    raise ValueError(f"csv:{key}: no generated profile of that name")
+
+
 def _six_six_test(key: str) -> TestSpec:
     from drive_cycle_node.core.profiles import VALIDATION_PROFILES
 
@@ -191,6 +239,10 @@ EXPERIMENTS: dict[str, ExperimentSpec] = {e.name: e for e in (
         (_cycle("ftp75", 1874.0, "ftp75"), _cycle("nedc", 1180.0, "nedc"),
          _cycle("japan_10_15mode", 660.0, "japan_10_15mode")),
         THESIS_CYCLE_CONTROLLERS, "cycle"),
+    ExperimentSpec(
+        "pulse", "Throttle pulse test at constant speed (issue 13; not in the thesis)",
+        "none (a production-ECU acceptance test: lambda within about 1 % a second after a step)",
+        tuple(_pulse_test(k) for k in PULSE_TESTS), ALL_CONTROLLERS, "pulse"),
 )}
 
 
@@ -244,7 +296,7 @@ def resolve_scenario(test: TestSpec, profile_dir: Path) -> str:
         key = test.scenario[4:]
         profile_dir.mkdir(parents=True, exist_ok=True)
         p = profile_dir / f"{key}.csv"
-        p.write_text(section_6_6_csv(key), encoding="utf-8")
+        p.write_text(_csv_text(key), encoding="utf-8")
         return str(p.resolve())
     return test.scenario
 
