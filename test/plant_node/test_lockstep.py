@@ -216,3 +216,45 @@ def test_params_file_is_accepted(launch, node_cmd, tmp_path):
                name="plant")
     assert p.wait(timeout=60) == 0
     assert "finished at step 50" in p.log_text()
+
+
+def test_a_stall_is_loud_and_fails_the_run_with_fail_on(launch, node_cmd, tmp_path):
+    """An idling engine (850 rpm, 15 deg) under a 250 N m load stalls within the first second. Success: the plant
+    logs the stall's begin as a warning, ends the run itself on ``fail_on: stall`` with exit code 3 and an
+    error naming the state, and its summary counts the episode (before: 35 s of stopped engine, exit 0)."""
+    out = tmp_path / "stall.jsonl"
+    plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "wait_for_peers_s:=20.0",
+                            "-p", "fail_on:=stall"), name="plant_stall")
+    script = launch([sys.executable, str(NODES / "script_input_node.py"), "--steps", str(STEPS), "--out", str(out),
+                     "--fuel", "--load-nm", "250.0"], name="script_stall")
+    assert plant.wait(timeout=90) == 3
+    script.stop()
+    log = plant.log_text()
+    assert "engine stalled: begins at t = " in log
+    assert "run failed: engine stalled" in log and "fail_on: stall" in log
+    assert "abnormal states (episodes, total time): stall 1x" in log
+    rows = _read(out)
+    assert rows and rows[-1]["step"] < 100 and rows[-1]["flags"] & L.FLAG_STALL   # stopped at the stall
+
+
+@pytest.mark.parametrize("settled", [True, False])
+def test_realtime_step_test_start_is_settled_at_the_first_operating_point(launch, node_cmd, tmp_path, settled):
+    """Real time with the plant's default start (idle, 850 rpm) and the 5.3.3 first point (50 deg / 130 N m).
+    Success: with ``settled_realtime_start`` (default) the plant restarts settled there (logged) and never
+    stalls; without it the 130 N m stall the idling engine and the stall is logged as a warning."""
+    out = tmp_path / "rt_step.jsonl"
+    plant = launch(node_cmd("engine_plant_node", "engine_plant_node", "--ros-args", "-p", "mode:=realtime",
+                            "-p", "duration_s:=3.0", "-p", "wait_for_peers_s:=20.0",
+                            "-p", f"settled_realtime_start:={'true' if settled else 'false'}"), name="plant")
+    launch(node_cmd("engine_plant_node", "stoich_injector_node"), name="stoich")
+    launch([sys.executable, str(NODES / "script_input_node.py"), "--steps", "100000", "--out", str(out),
+            "--throttle-deg", "50.0", "--load-nm", "130.0"], name="script")
+    assert plant.wait(timeout=90) == 0
+    rows = [r for r in _read(out) if r["time_s"] > 0.5]
+    log = plant.log_text()
+    if settled:
+        assert "settled start at the first operating point: 50 deg" in log
+        assert min(r["engine_speed_rpm"] for r in rows) > 3500.0
+        assert not any(r["flags"] & L.FLAG_STALL for r in rows) and "engine stalled" not in log
+    else:
+        assert any(r["flags"] & L.FLAG_STALL for r in rows) and "engine stalled: begins" in log

@@ -30,6 +30,7 @@ from afr_hil_spin import HotLoop
 
 from .core import EngineInputs, EngineSim, load_engine_params, packed, sensors_from_outputs
 from .core import layout as L
+from .core.abnormal import AbnormalStates, describe
 from .core.lockstep import Action, LockstepMachine
 from .core.loop_stats import LoopStats
 from .core.steady_torque import steady_speed_rpm
@@ -68,7 +69,15 @@ PARAMS = {
     "spark_at_mbt": (True, "spark at MBT (Eqs 3.36-3.38); false = use spark_advance_deg"),
     "spark_advance_deg": (15.0, "fixed spark advance when spark_at_mbt is false [deg BTDC]"),
     "diagnostics_every_steps": (100, "publish /plant/diagnostics every N steps"),
+    "fail_on": ("", "end the run with exit code 3 when one of these abnormal states begins (comma-separated: "
+                    "stall, rev_limit, misfire, fuel_cut, watchdog); empty = never"),
+    "misfire_sustain_steps": (10, "misfire is an abnormal state when it lasts this many control steps"),
+    "settled_realtime_start": (True, "real time: when the first throttle and dyno load commands arrive (torque or "
+                                     "speed mode), restart settled at that operating point, as lockstep runs "
+                                     "start (an idling engine under a 130 N m step-test load would stall)"),
 }
+
+EXIT_FAILED = 3     # the run ended on a fail_on state
 
 
 class ParameterError(ValueError):
@@ -135,6 +144,14 @@ class EnginePlantNode(Node):
         self.diag_every = int(g("diagnostics_every_steps"))
         self.min_state_readers = int(g("min_state_readers"))
         self.min_sensors_readers = int(g("min_sensors_readers"))
+        fail_on = tuple(x.strip() for x in str(g("fail_on")).split(",") if x.strip())
+        try:
+            self.abnormal = AbnormalStates(self.period_s, int(g("misfire_sustain_steps")), fail_on)
+        except ValueError as e:
+            raise ParameterError(str(e)) from None
+        self.settled_realtime_start = bool(g("settled_realtime_start"))
+        self.physics_dt_s = dt
+        self._first_cmd = {"throttle": False, "load": False}
 
         # latest commands (real time) and per-step commands (lockstep)
         self.throttle_deg = float(g("initial_throttle_deg"))
@@ -195,6 +212,7 @@ class EnginePlantNode(Node):
         if not math.isfinite(msg.throttle_deg):
             return self._reject_input("throttle", msg.step, f"throttle_deg = {msg.throttle_deg}")
         self.throttle_deg = msg.throttle_deg
+        self._first_cmd["throttle"] = True
         self._answered("throttle", msg.step, msg.throttle_deg)
 
     def _on_load(self, msg: LoadCommand) -> None:
@@ -207,6 +225,7 @@ class EnginePlantNode(Node):
         load = {"mode": mode, "torque": msg.load_torque_nm, "speed_rad_s": rpm_to_rad_s(msg.speed_rpm),
                 "inertia": msg.extra_inertia_kg_m2, "clutch": bool(msg.clutch_closed)}
         self.load = load
+        self._first_cmd["load"] = True
         self._answered("load", msg.step, load)
 
     def _on_injector(self, msg: InjectorCommand) -> None:
@@ -268,6 +287,7 @@ class EnginePlantNode(Node):
         st.flags = flags
         st.fuel_source = getattr(self, "source", "initial")
         self.pub_state.publish(st)
+        self._watch_states(flags, float(o[L.O_TIME]))
         lam = LambdaSensor()
         lam.header = s.header
         lam.step, lam.lambda_value = self.k, s.lambda_sensor
@@ -282,6 +302,26 @@ class EnginePlantNode(Node):
             self._publish_diagnostics()
         if self.mode == "lockstep":
             self.lockstep.published(float(self.sim.x[L.S_TIME]))
+
+    def _watch_states(self, flags: int, time_s: float) -> None:
+        """Log abnormal-state episodes as they begin and end; publish diagnostics at once; note a fail_on."""
+        events = self.abnormal.update(flags, time_s)
+        for ev in events:
+            text = f"step {self.k}: {describe(ev)}"
+            if ev.state == "fuel_cut":     # an ECU's normal overrun behaviour: said, not warned
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
+        if events and self.k % self.diag_every != 0:
+            self._publish_diagnostics()
+        if self.abnormal.failed is not None and not getattr(self, "_fail_logged", False):
+            self._fail_logged = True
+            self.get_logger().error(f"run failed: {describe(self.abnormal.failed)} (fail_on: "
+                                    f"{', '.join(self.abnormal.fail_on)}); stopping")
+
+    @property
+    def failed(self) -> bool:
+        return self.abnormal.failed is not None
 
     def _publish_diagnostics(self) -> None:
         d = PlantDiagnostics()
@@ -335,7 +375,7 @@ class EnginePlantNode(Node):
         self.t_run = time.monotonic()
         self._publish_state()
         machine = self.lockstep
-        while rclpy.ok() and not machine.done:
+        while rclpy.ok() and not machine.done and not self.failed:
             hot.spin_once(0.02)   # bounded wait: the machine's timeouts are still checked
             d = machine.poll()
             if d.action is Action.REPUBLISH:
@@ -358,13 +398,36 @@ class EnginePlantNode(Node):
             if self.k % PROGRESS_EVERY_STEPS == 0:   # a line a run's supervisor can follow (afr-bench experiments)
                 self.get_logger().info(f"lockstep progress: t = {self.sim.x[L.S_TIME]:.1f} s simulated")
 
+    def _settle_at_first_commands(self, executor, timeout_s: float = 2.0) -> None:
+        """Real time: wait (bounded) for the first throttle and dyno load commands and restart settled at that
+        operating point, as a lockstep run starts (experiments: initial_speed_rpm 0 = steady speed)."""
+        t0 = time.monotonic()
+        while rclpy.ok() and not all(self._first_cmd.values()) and time.monotonic() - t0 < timeout_s:
+            executor.spin_once(timeout_sec=0.02)
+        if not all(self._first_cmd.values()) or self.load["mode"] not in ("torque", "speed"):
+            return
+        thr, ld = float(self.throttle_deg), self.load
+        try:
+            rpm = (ld["speed_rad_s"] * 30.0 / math.pi if ld["mode"] == "speed"
+                   else steady_speed_rpm(packed(self.engine), thr, float(ld["torque"])))
+            self.sim = EngineSim(self.engine, dt_s=self.physics_dt_s, speed_rpm=rpm, throttle_deg=thr)
+        except ValueError as e:
+            self.get_logger().warning(f"settled start at the first command ({thr:g} deg, {ld['mode']}) not "
+                                      f"possible: {e}; starting from the parameters' state")
+            return
+        self.get_logger().info(f"real time: settled start at the first operating point: {thr:g} deg, "
+                               f"{ld['mode']} {ld['torque'] if ld['mode'] == 'torque' else ''} -> {rpm:.0f} rpm")
+
     def run_realtime(self, executor) -> None:
         self.wait_for_peers(executor)
         hot = self._hot_loop(executor)
-        self.t_run = time.monotonic()
         self._publish_state()
+        if self.settled_realtime_start:
+            self._settle_at_first_commands(executor)
+            self._publish_state()
+        self.t_run = time.monotonic()
         next_t = time.monotonic() + self.period_s
-        while rclpy.ok() and not self._finished():
+        while rclpy.ok() and not self._finished() and not self.failed:
             rem = next_t - time.monotonic()
             if rem > 0.0:
                 hot.spin_once(min(rem, 0.005))
@@ -417,6 +480,7 @@ class EnginePlantNode(Node):
                             f"{', ...' if n > len(m.substituted_steps[kind]) else ''})"
                             for kind, n in m.substituted.items() if n)
             self.get_logger().info(f"substituted steps (rejected command, last valid one applied): {sub or 'none'}")
+        self.get_logger().info(f"abnormal states (episodes, total time): {self.abnormal.summary(sim_t)}")
         if rclpy.ok():
             self._publish_diagnostics()
 
@@ -435,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
         (node.run_lockstep if node.mode == "lockstep" else node.run_realtime)(executor)
         node.log_summary()
         node.flush_writers(10.0)   # every reader (recorder, catalyst) has the last steps before the participant goes
-        return 0
+        return EXIT_FAILED if node.failed else 0
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         if node is not None:
             try:

@@ -41,6 +41,9 @@ def main() -> int:
                     help="answer this step with a NaN throttle only (no valid one); repeatable")
     ap.add_argument("--nan-load-at", type=int, action="append", default=[],
                     help="answer this step with a NaN load torque only (no valid one); repeatable")
+    ap.add_argument("--load-nm", type=float, default=None, help="constant load torque instead of the schedule's")
+    ap.add_argument("--throttle-deg", type=float, default=None, help="constant throttle instead of the schedule's")
+    ap.add_argument("--fuel-g-s", type=float, default=None, help="constant fuel instead of the schedule's")
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=[sys.argv[0]] + ros_args)
     node = Node("script_input")
@@ -59,6 +62,12 @@ def main() -> int:
             answered["last"] = k
             return
         thr, load, fuel = schedule(k)
+        if args.load_nm is not None:
+            load = args.load_nm
+        if args.throttle_deg is not None:
+            thr = args.throttle_deg
+        if args.fuel_g_s is not None:
+            fuel = args.fuel_g_s
         if args.bad_every and k % args.bad_every == 0:
             junk = ThrottleCommand(step=k, throttle_deg=math.nan)
             pub_t.publish(junk)
