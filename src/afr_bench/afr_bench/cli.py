@@ -5,6 +5,7 @@
     afr-bench topics [--wait S]                            topics and types seen on the graph
     afr-bench echo <topic> [--count N] [--field a.b]       print messages of a topic
     afr-bench record | play | reindex | report | switch | tune | train | fidelity | experiments | demo
+              | calibrate-ecu
                                                           (provided by other modules; dispatched lazily)
 
 Every process it starts gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless ``AFR_HIL_MULTI_HOST=1``
@@ -41,6 +42,7 @@ _DELEGATED = {
     "fidelity": ("afr_bench.lab.fidelity:main", "plant/bench fidelity report vs the thesis (PNG + JSON)"),
     "experiments": ("afr_bench.experiments.runner:main", "run the thesis's controller comparison (tables)"),
     "demo": ("afr_bench.experiments.demo:main", "closed-loop drive-cycle demo with a live swap and a report"),
+    "calibrate-ecu": ("afr_bench.lab.calibrate_ecu:main", "identify the ecu controller's calibration on the bench"),
 }
 
 
