@@ -1,6 +1,8 @@
 """Driver-model quality per drive cycle (issue 12 item 6): overrun fuel-cut chatter, band tracking, throttle at
-gear changes. Runs the real plant core + stoichiometric feed-forward injector + the drive-cycle core in one
-process (the lockstep schedule of ``afr_bench.lab.harness.run_closed_loop``, 10 ms control period).
+gear changes. Runs the real plant core + stoichiometric feed-forward injector behind the ECU base functions
+(afr_bench.lab.stoich.StoichController: overrun fuel cut and rev limiter of controllers.yaml ``ecu_functions``) +
+the drive-cycle core in one process (the lockstep schedule of ``afr_bench.lab.harness.run_closed_loop``, 10 ms
+control period).
 
 Usage: .venv/bin/python bench/driver_quality.py [--cycles ece15,nedc,ftp75] [--gear-strategy NAME]
                                                 [--detail] [--fresh-map]
@@ -16,8 +18,9 @@ nothing written) instead of the shipped config/torque_map.yaml: use it while a p
 followed by a regenerated map.
 
 Per cycle it prints:
-* fuel-cut entries: rising edges of the plant's FLAG_FUEL_CUT (output column O_FLAGS), and how many of them
-  lasted under 1 s (the chatter of a driver toggling the throttle around the closed-throttle torque);
+* fuel-cut entries: rising edges of the plant's FLAG_FUEL_CUT (output column O_FLAGS: the engine ran on a zero
+  fuel command, i.e. the ECU base functions cut), and how many of them lasted under 1 s (the chatter of a driver
+  toggling the throttle around the closed-throttle torque); ``ecu`` = the base functions' own count of entries;
 * time outside +-2 km/h (the profile's band count) and the largest speed error;
 * gear changes: the largest throttle commanded from the moment the clutch opens for a shift until 0.5 s after
   it locks again, next to the throttle the trace's acceleration needs there (steady map throttle for the
@@ -134,7 +137,8 @@ def measure(cycle: str, gear_strategy=None, params=None, torque_map=None) -> dic
 
     sim = plant.EngineSim(params, speed_rpm=850.0, throttle_deg=8.58)
     t0 = time.perf_counter()
-    res = run_closed_loop(params, p, StoichController(), control_dt_s=0.01, sim=sim, on_step=hook)
+    ctrl = StoichController()
+    res = run_closed_loop(params, p, ctrl, control_dt_s=0.01, sim=sim, on_step=hook)
     if cur["w"] is not None:
         shifts.append(cur["w"])
     wall = time.perf_counter() - t0
@@ -142,7 +146,7 @@ def measure(cycle: str, gear_strategy=None, params=None, torque_map=None) -> dic
     s = p.summary()
     worst = max(shifts, key=lambda w: w["max_thr"], default=None)
     excess = max(shifts, key=lambda w: w["max_thr"] - w["need"], default=None)
-    return {"cycle": cycle, "strategy": s["gear_strategy"], "fuel_cut": fc,
+    return {"cycle": cycle, "strategy": s["gear_strategy"], "fuel_cut": fc, "ecu": ctrl.status(),
             "fuel_cut_short": [e for e in fc if e[1] < 1.0],
             "outside_s": s["band_violation_time_s"], "max_err_kmh": s["max_speed_error_kmh"],
             "intervals": s["violation_intervals_s"], "shifts": shifts, "worst_shift": worst,
@@ -174,6 +178,9 @@ def main(argv=None) -> int:
               f"{(w['need'] if w else math.nan):10.1f} "
               f"{(x['max_thr'] - x['need'] if x else math.nan):10.1f} {100 * r['residual']:6.2f}% "
               f"{r['wall_s']:5.0f}s", flush=True)
+        e = r["ecu"]
+        print(f"  ECU base functions: {e.fuel_cut_entries} overrun cut entries, {e.fuel_cut_time_s:.2f} s cut, "
+              f"{e.rev_limit_steps} rev-limiter steps", flush=True)
         if a.detail:
             print("  fuel-cut entries (t, duration):",
                   ", ".join(f"{t:.2f}/{d:.2f}" for t, d in r["fuel_cut"]))

@@ -12,7 +12,7 @@ import copy
 import pytest
 import yaml
 
-from afr_controller_node.core import (FeedforwardParams, FuzzyParams, NnParams, PidParams, load_params,
+from afr_controller_node.core import (EcuFunctionsParams, FeedforwardParams, FuzzyParams, NnParams, PidParams, load_params,
                                       make_controller)
 from afr_controller_node.core.params import load_yaml
 
@@ -24,7 +24,8 @@ def doc():
 
 def test_shipped_yaml_loads_every_section_and_equals_the_defaults():
     p = load_params()
-    assert p == {"feedforward": FeedforwardParams(), "pid": PidParams(), "fuzzy": FuzzyParams(), "nn": NnParams()}
+    assert p == {"feedforward": FeedforwardParams(), "pid": PidParams(), "fuzzy": FuzzyParams(), "nn": NnParams(),
+                 "ecu_functions": EcuFunctionsParams()}
     assert p["pid"].kp == 1.679 and p["feedforward"].desired_afr == 14.7
     assert load_params("controllers.yaml") == p
 

@@ -63,18 +63,20 @@ def test_misfire_gives_no_torque_and_sends_the_fuel_to_the_exhaust(params, fuel_
 
 
 def test_fuel_cut_film_drain_counts_as_unburned(params):
-    """In overrun fuel cut the wall film still drains into the cylinders; where that charge is beyond the limits
-    the drained fuel is reported as unburned (FLAG_MISFIRE together with FLAG_FUEL_CUT)."""
+    """In an overrun fuel cut (the ECU commands zero fuel at closed throttle) the wall film still drains into the
+    cylinders; where that charge is beyond the limits the drained fuel is reported as unburned (FLAG_MISFIRE
+    together with FLAG_FUEL_CUT)."""
     sim = EngineSim(params, speed_rpm=3000.0, throttle_deg=20.0)
     w = 3000.0 * math.pi / 30.0
     rows = []
-    for _ in range(1000):
-        sim.advance(EngineInputs(throttle_deg=0.0, fuel_inj_kg_s=stoich_fuel(sim), load_mode="speed",
+    for k in range(1000):
+        fuel = stoich_fuel(sim) if k < 5 else 0.0       # the ECU's cut from step 5 on
+        sim.advance(EngineInputs(throttle_deg=0.0, fuel_inj_kg_s=fuel, load_mode="speed",
                                  speed_setpoint_rad_s=w))
         rows.append(np.array(sim.outputs))
     o = np.array(rows)
     flags = o[:, L.O_FLAGS].astype(int)
-    assert np.all(flags[5:] & L.FLAG_FUEL_CUT)
+    assert not np.any(flags[:5] & L.FLAG_FUEL_CUT) and np.all(flags[5:] & L.FLAG_FUEL_CUT)
     lam = o[:, L.O_LAMCYL]
     # the emptying manifold first makes the film's charge too rich (lambda < 0.6), then it goes lean past 1.6
     mis = (lam < params.torque.lambda_burn_min) | (lam > params.torque.lambda_burn_max)

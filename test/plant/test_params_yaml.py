@@ -115,9 +115,9 @@ def test_out_of_range_value_names_the_key(path, sign):
 
 
 @pytest.mark.parametrize("path,value,why", [
-    ("special.rev_limit_rpm", 7600.0, "above the integrator ceiling crankshaft.speed_max_rpm = 7500"),
+    ("special.protection_rpm", 7600.0, "above the integrator ceiling crankshaft.speed_max_rpm = 7500"),
+    ("special.idle_governor_enabled", 1, "not a bool"),
     ("throttle.shaft_m", 0.03, "more than half the 50 mm bore"),
-    ("special.fuel_cut_off_rpm", 1600.0, "above fuel_cut_on_rpm = 1500"),
     ("special.restart_rpm", 300.0, "below stall_rpm = 350"),
     ("torque.is", [1.0, 0.0], "two of three coefficients"),
     ("manifold.n_cyl", 4.5, "not an integer"),
@@ -172,7 +172,7 @@ def test_with_changes_checks_like_the_loader(params):
                           ({"fuel": {"tau_film_s": math.nan}}, "fuel.tau_film_s"),
                           ({"fuel": {"tau_flim_s": 0.2}}, "fuel.tau_flim_s"),
                           ({"manifold": {"n_cyl": 2.5}}, "manifold.n_cyl"),
-                          ({"special": {"rev_limit_rpm": 8000.0}}, "special.rev_limit_rpm"),
+                          ({"special": {"protection_rpm": 8000.0}}, "special.protection_rpm"),
                           ({"dt_s": 1.0}, "dt_s")]:
         with pytest.raises(ValueError) as exc:
             with_changes(params, **copy.deepcopy(changes))

@@ -67,6 +67,8 @@ class AfrControllerNode(LifecycleNode):
         self.declare_parameter("autostart", "configure")
         self.declare_parameter("desired_afr", 0.0)
         self.declare_parameter("nn_weights", "")
+        self.declare_parameter("ecu_calibration", "")   # ecu kind: calibration YAML ("" = the shipped one)
+        self.declare_parameter("ecu_trims_file", "")    # ecu kind: long-term trims, loaded at start, saved at the end
         self.fqn = self.get_fully_qualified_name()
         self.ctrl = None
         self.machine: HandoverMachine | None = None
@@ -116,8 +118,12 @@ class AfrControllerNode(LifecycleNode):
         if weights:
             overrides["nn"] = {"weights": weights}
         config = str(self.get_parameter("config").value) or None
+        trims = str(self.get_parameter("ecu_trims_file").value)
+        if trims and self.kind == "ecu":
+            overrides["ecu"] = {"trims_path": trims}
         try:
-            self.ctrl = make_controller(self.kind, config, overrides)
+            self.ctrl = make_controller(self.kind, config, overrides,
+                                        ecu_calibration=str(self.get_parameter("ecu_calibration").value) or None)
         except (ValueError, OSError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
@@ -280,6 +286,17 @@ class AfrControllerNode(LifecycleNode):
         clamped = ", ".join(f"{k} {v}" for k, v in d.clamped.items()) or "none"
         self.get_logger().info(f"{self.kind}: sensor fault steps (closed-loop trim held): {faults}; "
                                f"readings clamped or replaced: {clamped}")
+        status = getattr(self.ctrl, "status", None)
+        if status is not None:   # ECU base functions (core/ecu_functions.py)
+            e = status()
+            self.get_logger().info(f"{self.kind}: overrun fuel cut {e.fuel_cut_entries} entries, "
+                                   f"{e.fuel_cut_time_s:.2f} s cut; rev limiter {e.rev_limit_steps} steps")
+        trims = str(self.get_parameter("ecu_trims_file").value)
+        if self.kind == "ecu" and trims:   # the ECU's non-volatile memory: the learnt trims outlive the run
+            try:
+                self.get_logger().info(f"ecu: long-term trims saved to {self.ctrl.save_trims(trims)}")
+            except (OSError, ValueError) as exc:
+                self.get_logger().error(f"ecu: long-term trims not saved: {exc}")
 
     def _on_cmd(self, msg: InjectorCommand) -> None:
         if self.machine is None:

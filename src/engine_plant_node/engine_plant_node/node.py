@@ -422,9 +422,8 @@ class EnginePlantNode(Node):
         self.wait_for_peers(executor)
         hot = self._hot_loop(executor)
         self._publish_state()
-        if self.settled_realtime_start:
+        if self.settled_realtime_start:   # the next state published (step 1) comes from the settled point
             self._settle_at_first_commands(executor)
-            self._publish_state()
         self.t_run = time.monotonic()
         next_t = time.monotonic() + self.period_s
         while rclpy.ok() and not self._finished() and not self.failed:

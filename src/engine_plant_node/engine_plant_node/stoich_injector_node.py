@@ -5,6 +5,11 @@ publishes one ``/plant/injector_cmd`` (afr_hil_msgs/InjectorCommand) with ``step
 ``fuel_mass_flow_g_s = mass_air_flow_g_s / afr_target`` and ``controller_name = "stoich_ff"``. No feedback: it is
 the reference "controller" for the plant's benchmarks and the demo, and what a closed-loop controller must beat.
 
+No ECU base functions: an ideal reference injector. The overrun fuel cut and the rev limiter are the ECU's
+(afr_controller_node.core.ecu_functions) and this node cannot import the controller package (package graph), so
+it fuels every step, overruns included; the plant's own protection cut still limits the speed. The in-process
+equivalent with the base functions is afr_bench.lab.stoich.StoichController.
+
 Parameters:
 - ``afr_target`` (double, default 14.7 [-]): desired air/fuel ratio; must be finite and within 5..30.
 

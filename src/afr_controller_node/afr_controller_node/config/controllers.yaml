@@ -37,3 +37,17 @@ nn:
   handover_tau_s: {value: 0.5, unit: s, source: "bumpless take-over offset decay"}
   output_min: {value: -0.35, unit: "-", source: "same trim limits as the PID"}
   output_max: {value: 0.35, unit: "-", source: "same trim limits as the PID"}
+ecu_functions:
+  # ECU base functions in front of every controller kind (core/ecu_functions.py): overrun fuel cut-off and rev
+  # limiter moved here from the plant (a real ECU decides them; the plant only reports a zero fuel command).
+  fuel_cut_enabled: {value: true, unit: "-", source: "thesis Fig 4.22 case 5: overrun fuel cut-off 'according to the standard in modern fuel injection control systems'"}
+  closed_throttle_deg: {value: 1.0, unit: deg, source: "carried over from the plant (special.fuel_cut_throttle_deg): Fig 4.22 case 5, overrun = throttle closed"}
+  throttle_hyst_deg: {value: 0.5, unit: deg, source: "assumed: small band so that sensor-level throttle noise at the closed stop does not end a cut; no published value found"}
+  cut_entry_rpm: {value: 1500.0, unit: rpm, source: "carried over from the plant (special.fuel_cut_on_rpm, typical overrun cut-off threshold); rusEFI test_fuelCut coastingFuelCutRpmHigh = 1500"}
+  cut_entry_delay_s: {value: 0.2, unit: s, source: "Vector DYNA4 3.0 passenger-car database, BasicEngineControlModules/FuelCutoff: FuelCutoffTimeConst = 0.2 s 'time constant for fuel cut-off activation' (GitHub GjermundOstensvig/VehicleStateObserver); Link ECU help example uses 0.5 s, which here turns the NEDC's 1.48 s pre-downshift overruns into 0.98 s cuts (bench/driver_quality.py)"}
+  cut_exit_rpm: {value: 1200.0, unit: rpm, source: "Toyota 1ZZ-FE (Pontiac Vibe 1.8 L) service manual, Fuel Cutoff: 'fuel injection starts again when the engine speed decreases to less than 1,200 RPM'"}
+  resume_hold_s: {value: 0.5, unit: s, source: "Eq 3.49 transport delay 720 deg crank = 0.11 s at 1100 rpm plus ~3 time constants of a 0.1 s wide-band sensor lag (datasheet range 50-100 ms), rounded up: the sensor still reads the cut's lean exhaust"}
+  resume_enrichment: {value: 0.0, unit: "-", source: "off for the thesis controllers; production ECUs enrich briefly after a cut to purge the catalyst's stored oxygen (Nissan/Infiniti service manual, Deceleration Fuel Shutoff Control)"}
+  rev_limiter_enabled: {value: true, unit: "-", source: "ECU rev limiter (moved from the plant)"}
+  rev_limit_rpm: {value: 6500.0, unit: rpm, source: "carried over from the plant (special.rev_limit_rpm): 4G64 red line"}
+  rev_limit_hyst_rpm: {value: 200.0, unit: rpm, source: "carried over from the plant (special.rev_limit_hyst_rpm): limiter hysteresis"}

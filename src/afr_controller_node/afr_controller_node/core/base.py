@@ -32,6 +32,12 @@ class SensorLike(Protocol):
 
 @runtime_checkable
 class AfrController(Protocol):
+    """The required members. Optional ones, used by the ECU base functions (ecu_functions.py) when present:
+    ``coast(sensors, dt_s)`` -- the base functions cut the fuel this step: hold your closed-loop state and note
+    that zero fuel was injected (film estimates decay, integrators hold); ``loop_inhibited: bool`` -- set before
+    each step/track: True = run open loop on the feedforward with the closed-loop trim held (the lambda-fault
+    path, not counted as a sensor fault)."""
+
     name: str
 
     def reset(self) -> None: ...

@@ -19,7 +19,8 @@ dKd; the table is centrally symmetric (rule(E, EC) = rule(-E, -EC)) outside the 
 ((NM, NS) PM/PM/PM vs (PM, PS) PB/PM/PM, kept as printed), the mirror entry (E=PM, EC=PM) is PB/PB/PB and so
 are the neighbours in its row, so "OB" is read as PB.
 
-A lambda sensor fault freezes the closed loop as in pid.py (trim, integrator, gains and the rate filter held).
+A lambda sensor fault freezes the closed loop as in pid.py (trim, integrator, gains and the rate filter held); so do
+the ECU base functions' ``loop_inhibited`` hold and ``coast`` (a cut step), both inherited from PidController.
 
 Evaluation cost: the inference is evaluated off-line on a grid over the universe (the "fuzzy control table" of
 5.5.2, computed "by an off-line algorithm"), and the 10 ms step interpolates that surface bilinearly. The surface

@@ -20,6 +20,10 @@ Lambda sensor fault (non-finite or out-of-range reading, ``CleanSensors.lambda_f
 would be fake, so its closed-loop ratio y is held at its last valid value (0 before any) while the feedforward
 keeps running, and the lambda history keeps the last valid reading.
 
+ECU base functions (ecu_functions.py): ``loop_inhibited`` (after a fuel cut, while the sensor still sees the cut's
+lean exhaust) is handled exactly like a lambda fault (y and the lambda history held) but not counted as one;
+``coast`` (a step whose fuel the base functions cut) does the same and lets the wall-film estimate see zero fuel.
+
 Training (6.5): Levenberg-Marquardt on the mean square error (6.4.1) via ``scipy.optimize.least_squares
 (method='lm')`` with the analytic Jacobian. Adjustment strategy (6.5.2, Eqs 6.5-6.8): the fuel targets of a
 closed-loop run are corrected by the base fuel times the relative lambda error that followed them, and the
@@ -311,6 +315,7 @@ class NnController:
         self.tracking = False
         self.diagnostics = Diagnostics()
         self.last_fuel_kg_s = 0.0
+        self.loop_inhibited = False   # set by the ECU base functions: y and lambda history held, no fault
         if hasattr(self, "film"):
             self.film.reset()
 
@@ -323,13 +328,14 @@ class NnController:
         cs = clean_sensors(sensors, self.diagnostics)
         lam_d, air, ff = self.ff.evaluate(cs)
         lam = cs.lambda_sensor
-        if cs.lambda_fault:   # keep the last valid reading in the history, not the placeholder
+        hold = cs.lambda_fault or self.loop_inhibited
+        if hold:   # keep the last valid reading in the history, not the placeholder / the cut's lean exhaust
             lam = self.prev[0] if self.prev is not None else lam_d
         cur = (lam, cs.omega_rad_s, air, cs.throttle_deg)
         prev = self.prev if self.prev is not None else cur
         self.prev = cur
         x = np.array([lam_d, cur[0], prev[0], cur[1], prev[1], cur[2], prev[2], cur[3], prev[3]])
-        return x, ff, lam_d, cs.lambda_fault
+        return x, ff, lam_d, hold
 
     def _nn_ratio(self, x: np.ndarray) -> float:
         y = float(self.weights.predict(x)[0])
@@ -353,6 +359,18 @@ class NnController:
         self.tracking = False
         self.last_fuel_kg_s = fuel
         return fuel
+
+    def coast(self, sensors: SensorLike, dt_s: float) -> None:
+        """The ECU base functions cut the fuel this step: y and the lambda history held (as on a lambda fault,
+        no fault counted), the take-over offset keeps decaying, the wall-film estimate sees zero fuel."""
+        dt = check_dt(dt_s)
+        inhibited, self.loop_inhibited = self.loop_inhibited, True
+        self._features(sensors)
+        self.loop_inhibited = inhibited
+        if self.params.handover_tau_s > 0.0:
+            self.offset *= math.exp(-dt / self.params.handover_tau_s)
+        self.film.observe(0.0, dt)
+        self.last_fuel_kg_s = 0.0
 
     def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
         dt = check_dt(dt_s)

@@ -11,6 +11,7 @@ from typing import Any, Mapping
 
 from afr_hil_common.params import load, read_yaml
 
+from .ecu_functions import EcuFunctionsParams
 from .feedforward import FeedforwardParams
 from .fuzzy import FuzzyParams
 from .nn import NnParams
@@ -18,7 +19,7 @@ from .pid import PidParams
 
 CONFIG_PACKAGE = "afr_controller_node.config"
 DEFAULT_CONFIG = "controllers.yaml"
-SECTIONS = ("feedforward", "pid", "fuzzy", "nn")
+SECTIONS = ("feedforward", "pid", "fuzzy", "nn", "ecu_functions")
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,7 @@ class ControllersConfig:
     pid: PidParams = field(default_factory=PidParams)
     fuzzy: FuzzyParams = field(default_factory=FuzzyParams)
     nn: NnParams = field(default_factory=NnParams)
+    ecu_functions: EcuFunctionsParams = field(default_factory=EcuFunctionsParams)
 
 
 def load_yaml(name_or_path: str | None = None) -> dict:

@@ -30,6 +30,11 @@ Lambda sensor fault (non-finite or out-of-range reading, ``CleanSensors.lambda_f
 act on, so the closed-loop trim is frozen: u, the integrator and the derivative filter are held, the feedforward
 keeps running (fuel = ff (1 + u_held)), and the first valid error after the fault makes no derivative kick.
 
+ECU base functions (ecu_functions.py): ``loop_inhibited`` (set by the wrapper after a fuel cut, while the sensor
+still sees the cut's lean exhaust) takes the lambda-fault path without counting a fault; ``coast`` (a step whose
+fuel the base functions cut) holds the trim the same way and lets the wall-film estimate see zero fuel, so the
+fuel on resume is ff (1 + u_before_the_cut) (bumpless).
+
 Anti-windup: when the output saturates (u limits or injector limits) the integrator is clamped to the value that
 holds the output exactly at the limit (back-calculation with infinite tracking gain). ``track`` uses the same
 back-calculation with the *applied* command, which is what makes a later take-over bumpless.
@@ -160,6 +165,7 @@ class PidController:
         self.diagnostics = Diagnostics()
         self.info = StepInfo()
         self.held_gains = (self.params.kp, self.params.ki_per_s, self.params.kd_s)   # of the last valid error
+        self.loop_inhibited = False   # set by the ECU base functions: hold the trim, no fault counted
 
     # the fuzzy-PID overrides this to schedule the gains
     def gains(self, cs: CleanSensors, e: float, dt: float) -> tuple[float, float, float]:
@@ -179,6 +185,14 @@ class PidController:
         self.diagnostics = Diagnostics()
         self.info = StepInfo()
         self.held_gains = (self.params.kp, self.params.ki_per_s, self.params.kd_s)
+        self.loop_inhibited = False
+
+    @staticmethod
+    def _extra(cs: CleanSensors, inhibited: bool) -> dict:
+        out = {"lambda_fault": True} if cs.lambda_fault else {}
+        if inhibited:
+            out["loop_inhibited"] = True
+        return out
 
     def _prepare(self, sensors: SensorLike):
         cs = clean_sensors(sensors, self.diagnostics)
@@ -189,7 +203,7 @@ class PidController:
     def step(self, sensors: SensorLike, dt_s: float) -> float:
         dt = check_dt(dt_s)
         cs, lam_d, air, ff, e = self._prepare(sensors)
-        fault = cs.lambda_fault
+        fault = cs.lambda_fault or self.loop_inhibited
         if fault:
             u, e = self._hold(), self.core.e_last   # no error to act on: trim held, feedforward runs
         else:
@@ -204,8 +218,19 @@ class PidController:
             fuel = self.ff.limit(f_cyl)
             if not fault and ff > 1e-9 and fuel != f_cyl:  # injector limit: no integrator wind-up against it
                 self.core.saturate_to(fuel / ff - 1.0, e, kp, kd)
-        self.info = StepInfo(lam_d, air, ff, e, u, fuel, {"lambda_fault": True} if fault else {})
+        self.info = StepInfo(lam_d, air, ff, e, u, fuel, self._extra(cs, self.loop_inhibited))
         return fuel
+
+    def coast(self, sensors: SensorLike, dt_s: float) -> None:
+        """The ECU base functions cut the fuel this step: trim, integrator and gains held (as on a lambda fault,
+        no fault counted), the wall-film estimate sees zero injected fuel."""
+        dt = check_dt(dt_s)
+        cs, lam_d, air, ff, _ = self._prepare(sensors)
+        u = self._hold()
+        self.film.observe(0.0, dt)
+        extra = self._extra(cs, False)
+        extra["fuel_cut"] = True
+        self.info = StepInfo(lam_d, air, ff, self.core.e_last, u, 0.0, extra)
 
     def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
         dt = check_dt(dt_s)
@@ -217,7 +242,7 @@ class PidController:
         f_cyl = self.film.implied_cylinder_fuel(applied, dt)
         self.film.observe(applied, dt)
         u_applied = f_cyl / ff - 1.0 if ff > 1e-9 else 0.0
-        if cs.lambda_fault:
+        if cs.lambda_fault or self.loop_inhibited:
             # still follow the applied trim (bumpless), but against the last valid error: none from a fake one
             self._hold()
             e = self.core.e_last
@@ -226,4 +251,4 @@ class PidController:
         else:
             kp, ki, kd = self._gains(cs, e, dt)
             self.core.track(e, dt, u_applied, kp, kd)
-        self.info = StepInfo(lam_d, air, ff, e, u_applied, applied, {"lambda_fault": True} if cs.lambda_fault else {})
+        self.info = StepInfo(lam_d, air, ff, e, u_applied, applied, self._extra(cs, self.loop_inhibited))

@@ -87,15 +87,13 @@ sensor:
   lambda_max: {value: 1.3, unit: "-", source: "thesis 3.5.3"}
 
 special:
+  idle_governor_enabled: {value: true, unit: "-", source: "the ECU's idle-air valve (PI governor + closed-throttle dashpot) kept in the plant because the AFR bench exposes no air actuator; set false when a real ECU drives the engine (it owns the IAC)"}
   idle_floor_rpm: {value: 800.0, unit: rpm, source: "idle governor floor just below the 850 rpm natural idle (6.5.1; thesis 4.5.1 saturation)"}
   idle_throttle_deg: {value: 8.58, unit: deg, source: "thesis 6.5.1 idle throttle; IAC feedforward keeps this plate area when the throttle closes (dashpot)"}
   idle_gov_kp_per_rpm: {value: 0.0005, unit: 1/rpm, source: "tuned: 10 N m at idle held with < 40 rpm ripple (faster gains limit-cycle through the 590 deg delay)"}
   idle_gov_ki_per_rpm_s: {value: 0.0003, unit: 1/(rpm s), source: "tuned with kp: removes the idle droop under load"}
   idle_gov_max_flow_kg_s: {value: 0.004, unit: kg/s, source: "IAC valve capacity: ~1.2x the 850 rpm idle air, so the closed-throttle dashpot can replace the 8.58 deg plate"}
-  fuel_cut_throttle_deg: {value: 1.0, unit: deg, source: "Fig 4.22 case 5: overrun = throttle closed"}
-  fuel_cut_on_rpm: {value: 1500.0, unit: rpm, source: "typical overrun cut-off threshold"}
-  fuel_cut_off_rpm: {value: 1100.0, unit: rpm, source: "typical re-instatement speed"}
-  rev_limit_rpm: {value: 6500.0, unit: rpm, source: "4G64 red line"}
-  rev_limit_hyst_rpm: {value: 200.0, unit: rpm, source: "limiter hysteresis"}
+  protection_rpm: {value: 7000.0, unit: rpm, source: "engine-protection overspeed trip of the bench (thesis Fig 4.22 case 1: the simulation package stops above the maximum engine speed; here fuel off + FLAG_REV_LIMIT instead of a stop): above the ECU's 6500 rpm limiter, below the 7500 rpm integrator ceiling"}
+  protection_hyst_rpm: {value: 500.0, unit: rpm, source: "assumed: fuel back once the speed is well inside the ECU limiter band (6500 rpm)"}
   stall_rpm: {value: 350.0, unit: rpm, source: "below this the engine cannot sustain combustion"}
   restart_rpm: {value: 450.0, unit: rpm, source: "a motored engine fires again above this"}

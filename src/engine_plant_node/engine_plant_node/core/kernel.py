@@ -17,15 +17,15 @@ from .layout import (B_IAF, B_ISA, B_LAMBDA, B_TFP, B_TIDEAL, FLAG_CHOKED, FLAG_
                      FLAG_INPUT_CLAMPED, FLAG_MISFIRE, FLAG_REV_LIMIT, FLAG_SENSOR_SATURATED, FLAG_STALL, O_AFRCYL, O_FILM,
                      O_FLAGS, O_FUEL_CMD, O_LAMCYL, O_LAMSENS, O_MAC, O_MDOT_CYL, O_MDOT_INJ, O_MDOT_MISFIRE, O_MDOT_PORT,
                      O_MDOT_TH, O_OMEGA, O_PMAN, O_SPARK, O_TBRAKE, O_TFRIC, O_THROTTLE, O_TIME, O_TIND, O_TLOAD,
-                     P_AFR_S, P_CUT_OFF, P_CUT_ON, P_CUT_THR, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
-                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_I_EFF, P_IAC_AREA, P_IDLE_AREA, P_IDLE_RPM,
-                     P_J_LIM, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_PR_CRIT, P_RESTART_RPM, P_REV_HYST,
-                     P_REV_LIM, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS, P_THETA_MAX, P_W_MAX, S_FCUT,
-                     S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG, S_OMEGA, S_PMAN,
-                     S_REVCUT, S_STALL, S_STEPS, S_TIME, S_WORK, U_CLUTCH, U_FUEL, U_JEXTRA, U_LOAD, U_MODE,
+                     P_AFR_S, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
+                     P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_GOV_ON, P_I_EFF, P_IAC_AREA,
+                     P_IDLE_AREA, P_IDLE_RPM, P_J_LIM, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_PR_CRIT,
+                     P_PROTECT_HYST, P_PROTECT_RPM, P_RESTART_RPM, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS,
+                     P_THETA_MAX, P_W_MAX, S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG,
+                     S_OMEGA, S_PMAN, S_PROTECT, S_STALL, S_STEPS, S_TIME, S_WORK, U_CLUTCH, U_FUEL, U_JEXTRA, U_LOAD, U_MODE,
                      U_SPARK, U_SPARK_MBT, U_SPEED_SP, U_THROTTLE)
 from .manifold import RAD_S_TO_RPM, air_charge_kg, manifold_dpdt_pa_s, port_flow_kg_s
-from .special_ops import fuel_cut_latch, iac_feedforward, idle_governor, rev_limit_latch, stall_latch
+from .special_ops import iac_feedforward, idle_governor, overspeed_latch, stall_latch
 from .throttle import throttle_effective_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, mbt_deg, misfire_fuel_kg_s, spark_influence
 
@@ -72,17 +72,18 @@ def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
     n_rpm = omega * RAD_S_TO_RPM
     n_krpm = n_rpm * 1e-3
 
-    # ---- special operation latches (Fig 4.22) ----
+    # ---- special operation latches (Fig 4.22); overrun cut and rev limiter are the ECU's, not here ----
     stalled = stall_latch(X[S_STALL], n_rpm, P[P_STALL_RPM], P[P_RESTART_RPM])
-    fcut = fuel_cut_latch(X[S_FCUT], theta, n_rpm, P[P_CUT_THR], P[P_CUT_ON], P[P_CUT_OFF])
-    revcut = rev_limit_latch(X[S_REVCUT], n_rpm, P[P_REV_LIM], P[P_REV_HYST])
-    gov_int, iac_trim = idle_governor(X[S_GOV], n_rpm, P[P_IDLE_RPM], P[P_GOV_KP], P[P_GOV_KI], stalled > 0.5,
-                                      dt_s)
-    iac = iac_trim
-    if stalled < 0.5:
-        iac = min(iac + iac_feedforward(plate_area, P[P_IDLE_AREA], P[P_IAC_AREA]), 1.0)
+    protect = overspeed_latch(X[S_PROTECT], n_rpm, P[P_PROTECT_RPM], P[P_PROTECT_HYST])
+    gov_int, iac_trim, iac = 0.0, 0.0, 0.0
+    if P[P_GOV_ON] != 0.0:      # the ECU's idle-air valve, modelled here (off when a real ECU drives the engine)
+        gov_int, iac_trim = idle_governor(X[S_GOV], n_rpm, P[P_IDLE_RPM], P[P_GOV_KP], P[P_GOV_KI],
+                                          stalled > 0.5, dt_s)
+        iac = iac_trim
+        if stalled < 0.5:
+            iac = min(iac + iac_feedforward(plate_area, P[P_IDLE_AREA], P[P_IAC_AREA]), 1.0)
     mdot_inj = fuel_cmd
-    if stalled > 0.5 or fcut > 0.5 or revcut > 0.5:
+    if stalled > 0.5 or protect > 0.5:
         mdot_inj = 0.0
 
     # ---- air path: throttle (Eqs 3.1-3.9) -> manifold (3.13) -> port (3.14-3.16) ----
@@ -145,17 +146,16 @@ def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
     X[S_FILM] = film_new
     X[S_LAMLAG] = lag_new
     X[S_GOV] = gov_int
-    X[S_FCUT] = fcut
-    X[S_REVCUT] = revcut
+    X[S_PROTECT] = protect
     X[S_STALL] = 1.0 if omega_new <= 0.0 else stalled    # a crank at standstill is stalled
     X[S_TIME] += dt_s
     X[S_STEPS] += 1.0
 
     if iac_trim > 0.0:
         flags |= FLAG_IDLE_FLOOR
-    if fcut > 0.5:
+    if fuel_cmd == 0.0 and stalled < 0.5:      # observed: the ECU cut the fuel (a running engine, no command)
         flags |= FLAG_FUEL_CUT
-    if revcut > 0.5:
+    if protect > 0.5:
         flags |= FLAG_REV_LIMIT
     if X[S_STALL] > 0.5:
         flags |= FLAG_STALL

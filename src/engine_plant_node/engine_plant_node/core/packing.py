@@ -22,7 +22,10 @@ _PACK_ORDER = [
     "d_mbt", "d_sa", "d_af", "d_fp", "d_lam", "tau_sens", "d_min_rpm",
     "i_eff", "w_max", "dyno_tau",
     "lam_min", "lam_max",
-    "idle_rpm", "idle_thr", "gov_kp", "gov_ki", "gov_flow", "cut_thr", "cut_on", "cut_off", "rev_lim", "rev_hyst",
+    "idle_rpm", "idle_thr", "gov_kp", "gov_ki", "gov_flow", "gov_on", "protect_rpm", "protect_hyst",
+    # two freed slots (overrun cut and rev limiter moved to the ECU): the indices after them must not move,
+    # because numba's cache bakes them into kernels of other modules and only re-compiles on their own edits
+    "free_0", "free_1",
     "stall_rpm", "restart_rpm",
     "t_lim", "j_lim",
     # derived invariants, filled by engine.packed() (kept out of the per-step kernel)
@@ -78,10 +81,10 @@ def pack(p) -> np.ndarray:
         d_min_rpm=d.delay_min_speed_rpm,
         i_eff=c.i_eff_kg_m2, w_max=c.speed_max_rpm * rpm, dyno_tau=c.dyno_speed_tau_s,
         lam_min=p.sensor.lambda_min, lam_max=p.sensor.lambda_max,
-        idle_rpm=sp.idle_floor_rpm, idle_thr=sp.idle_throttle_deg, gov_kp=sp.idle_gov_kp_per_rpm,
-        gov_ki=sp.idle_gov_ki_per_rpm_s, gov_flow=sp.idle_gov_max_flow_kg_s, cut_thr=sp.fuel_cut_throttle_deg,
-        cut_on=sp.fuel_cut_on_rpm, cut_off=sp.fuel_cut_off_rpm, rev_lim=sp.rev_limit_rpm,
-        rev_hyst=sp.rev_limit_hyst_rpm, stall_rpm=sp.stall_rpm, restart_rpm=sp.restart_rpm,
+        gov_on=1.0 if sp.idle_governor_enabled else 0.0, idle_rpm=sp.idle_floor_rpm, idle_thr=sp.idle_throttle_deg,
+        gov_kp=sp.idle_gov_kp_per_rpm, gov_ki=sp.idle_gov_ki_per_rpm_s, gov_flow=sp.idle_gov_max_flow_kg_s,
+        protect_rpm=sp.protection_rpm, protect_hyst=sp.protection_hyst_rpm,
+        stall_rpm=sp.stall_rpm, restart_rpm=sp.restart_rpm,
         t_lim=p.load_torque_limit_nm, j_lim=p.extra_inertia_limit_kg_m2,
     )
     vals["tc_n"] = float(len(t.tc_knots_deg))

@@ -206,16 +206,17 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class SpecialOpsParams:
+    """Engine-side special operation (special_ops.py). Overrun fuel cut and rev limiter are the ECU's
+    (afr_controller_node ``ecu_functions``); the plant keeps stall, misfire and a hard protection cut."""
+
+    idle_governor_enabled: bool = _unit("-")   # idle-air valve (governor + dashpot); off for a real ECU
     idle_floor_rpm: float = _unit("rpm")       # idle governor target: adds bypass air below this speed [rpm]
     idle_throttle_deg: float = _unit("deg")    # plate angle whose area the IAC feedforward keeps when closed [deg]
     idle_gov_kp_per_rpm: float = _unit("1/rpm")          # IAC opening per rpm of speed deficit [1/rpm]
     idle_gov_ki_per_rpm_s: float = _unit("1/(rpm s)")    # IAC opening per rpm*s [1/(rpm s)]
     idle_gov_max_flow_kg_s: float = _unit("kg/s")        # full IAC valve flow at calibration conditions [kg/s]
-    fuel_cut_throttle_deg: float = _unit("deg")  # overrun fuel cut only with the throttle at or below [deg]
-    fuel_cut_on_rpm: float = _unit("rpm")      # overrun fuel cut above [rpm]
-    fuel_cut_off_rpm: float = _unit("rpm")     # fuel returns below [rpm]
-    rev_limit_rpm: float = _unit("rpm")        # rev limiter cuts fuel at [rpm]
-    rev_limit_hyst_rpm: float = _unit("rpm")   # fuel returns at rev_limit - hysteresis [rpm]
+    protection_rpm: float = _unit("rpm")       # engine-protection overspeed cut at [rpm] (flag FLAG_REV_LIMIT)
+    protection_hyst_rpm: float = _unit("rpm")  # fuel returns at protection_rpm - hysteresis [rpm]
     stall_rpm: float = _unit("rpm")            # engine stalls below [rpm]
     restart_rpm: float = _unit("rpm")          # a stalled engine fires again above (dyno motoring) [rpm]
 
@@ -225,11 +226,8 @@ class SpecialOpsParams:
         check_range("idle_gov_kp_per_rpm", self.idle_gov_kp_per_rpm, 0.0, 1.0)
         check_range("idle_gov_ki_per_rpm_s", self.idle_gov_ki_per_rpm_s, 0.0, 10.0)
         check_range("idle_gov_max_flow_kg_s", self.idle_gov_max_flow_kg_s, 0.0, 0.05)
-        check_range("fuel_cut_throttle_deg", self.fuel_cut_throttle_deg, 0.0, 20.0)
-        check_range("fuel_cut_on_rpm", self.fuel_cut_on_rpm, 800.0, 8000.0)
-        check_range("fuel_cut_off_rpm", self.fuel_cut_off_rpm, 500.0, self.fuel_cut_on_rpm)
-        check_range("rev_limit_rpm", self.rev_limit_rpm, 2000.0, 12000.0)
-        check_range("rev_limit_hyst_rpm", self.rev_limit_hyst_rpm, 0.0, 2000.0)
+        check_range("protection_rpm", self.protection_rpm, 2000.0, 12000.0)
+        check_range("protection_hyst_rpm", self.protection_hyst_rpm, 0.0, 2000.0)
         check_range("stall_rpm", self.stall_rpm, 50.0, self.idle_floor_rpm)
         check_range("restart_rpm", self.restart_rpm, self.stall_rpm, 2000.0)
 
@@ -254,10 +252,10 @@ class EngineParams:
         check_range("dt_s", self.dt_s, 1e-5, 0.01)
         check_range("load_torque_limit_nm", self.load_torque_limit_nm, 10.0, 5000.0)
         check_range("extra_inertia_limit_kg_m2", self.extra_inertia_limit_kg_m2, 0.0, 1000.0)
-        # the limiter must act below the integrator's ceiling, or it never cuts
-        if self.special.rev_limit_rpm >= self.crankshaft.speed_max_rpm:
-            raise ValueError(f"special.rev_limit_rpm: must be below crankshaft.speed_max_rpm "
-                             f"({self.crankshaft.speed_max_rpm} rpm), got {self.special.rev_limit_rpm}")
+        # the protection cut must act below the integrator's ceiling, or it never cuts
+        if self.special.protection_rpm >= self.crankshaft.speed_max_rpm:
+            raise ValueError(f"special.protection_rpm: must be below crankshaft.speed_max_rpm "
+                             f"({self.crankshaft.speed_max_rpm} rpm), got {self.special.protection_rpm}")
 
 
 def params_from_dict(doc: Any) -> EngineParams:

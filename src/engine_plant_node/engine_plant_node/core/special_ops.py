@@ -1,6 +1,9 @@
-"""Special operation (Fig 4.22, 6.5.1): idle-speed floor, overrun fuel cut, rev limiter, stall.
+"""Special operation (Fig 4.22, 6.5.1): idle-speed floor, engine-protection overspeed cut, stall.
 
-Each is a latch or governor state in the engine state and a flag in the outputs, never an exception.
+Each is a latch or governor state in the engine state and a flag in the outputs, never an exception. The overrun
+fuel cut and the rev limiter are ECU decisions (afr_controller_node.core.ecu_functions), not the engine's; the
+plant only reports a zero fuel command (FLAG_FUEL_CUT). The idle governor stands for the ECU's idle-air valve
+(an actuator the AFR bench does not expose) and is switched off with ``special.idle_governor_enabled``.
 """
 from numba import njit
 
@@ -32,16 +35,8 @@ def iac_feedforward(plate_area_m2, idle_plate_area_m2, iac_area_m2):
 
 
 @njit(cache=True)
-def fuel_cut_latch(active, throttle_deg, speed_rpm, thr_deg, on_rpm, off_rpm):
-    """Overrun fuel cut: closed throttle above on_rpm cuts fuel; it returns below off_rpm or on throttle."""
-    if active:
-        return 0.0 if (speed_rpm < off_rpm or throttle_deg > thr_deg) else 1.0
-    return 1.0 if (throttle_deg <= thr_deg and speed_rpm > on_rpm) else 0.0
-
-
-@njit(cache=True)
-def rev_limit_latch(active, speed_rpm, limit_rpm, hyst_rpm):
-    """Rev limiter: fuel cut at the limit, restored hyst_rpm below it."""
+def overspeed_latch(active, speed_rpm, limit_rpm, hyst_rpm):
+    """Engine-protection cut (bench overspeed trip): fuel off at limit_rpm, back hyst_rpm below it."""
     if active:
         return 0.0 if speed_rpm < limit_rpm - hyst_rpm else 1.0
     return 1.0 if speed_rpm >= limit_rpm else 0.0
