@@ -274,7 +274,8 @@ def build_tables(experiments: dict[str, specs.ExperimentSpec], bags_root: Path, 
                f"Mapping: {t.mapping}.", "", tables.markdown(rows_t, e.kind, key)]
         md += [f"- note: {n}" for n in notes]
         if e.kind == "transient":
-            pairs = [("pid_tuned", "fuzzy_pid"), ("pid_tuned", "nn"), ("fuzzy_pid", "nn")]
+            pairs = [("pid_tuned", "fuzzy_pid"), ("pid_tuned", "nn"), ("fuzzy_pid", "nn"), ("pid_tuned", "ecu"),
+                     ("nn", "ecu")]
             pairs = [p for p in pairs if p[0] in metrics and p[1] in metrics]
             if pairs:
                 md += ["", tables.comparison_markdown(rows_t, pairs, t.desired_afr, labels)]

@@ -33,7 +33,7 @@ PREROLL_S = 5.0            # settling pre-roll of the section 6.6 dyno tests
 # ------------------------------------------------------------------------------------------------ controllers
 @dataclass(frozen=True)
 class ControllerSpec:
-    """One controller variant: node kind (pid|fuzzy_pid|nn) + the overrides of the shipped controllers.yaml."""
+    """One controller variant: node kind (pid|fuzzy_pid|nn|ecu) + the overrides of the shipped controllers.yaml."""
 
     name: str                      # directory / column name
     kind: str                      # afr_controller_node `controller` parameter
@@ -51,9 +51,11 @@ CONTROLLERS: dict[str, ControllerSpec] = {c.name: c for c in (
     ControllerSpec("pid_tuned", "pid", "PID (tuned)"),
     ControllerSpec("fuzzy_pid", "fuzzy_pid", "Fuzzy PID"),
     ControllerSpec("nn", "nn", "NN"),
+    ControllerSpec("ecu", "ecu", "ECU (production-style)"),
 )}
 ALL_CONTROLLERS = tuple(CONTROLLERS)
-THESIS_CYCLE_CONTROLLERS = ("pid_tuned", "fuzzy_pid", "nn")   # the columns of tables 6.7-6.9
+# the columns of tables 6.7-6.9 (the thesis's three) and the production-style ecu of issue 13 beside them
+THESIS_CYCLE_CONTROLLERS = ("pid_tuned", "fuzzy_pid", "nn", "ecu")
 
 
 def shipped_controller_yaml() -> dict:
@@ -210,6 +212,21 @@ def _six_six_test(key: str) -> TestSpec:
     return TestSpec(key, f"csv:{key}", dur, (PREROLL_S, dur), None, DEFAULT_AFR, plant, {}, mapping)
 
 
+RANDOM_SCENARIO = "random:seed=2,duration=200"   # seed 2: a settled first point exists (29.9 deg / 102 N m)
+
+
+def _random_test() -> TestSpec:
+    """The table-6.5 protocol (random throttle 8.58-90 deg and load 0-200 N m every 10 s, Fig 6.22 protection) as
+    a distributed run, settled at its first point."""
+    from drive_cycle_node.core.scenarios import make_scenario
+
+    prof = make_scenario(RANDOM_SCENARIO)
+    th0, l0 = float(prof.throttles_deg[0]), float(prof.loads_nm[0])
+    return TestSpec("random_200s", RANDOM_SCENARIO, 200.0, (5.0, 200.0), None, DEFAULT_AFR, _torque_start(th0, l0),
+                    {}, f"table 6.5 protocol (random throttle/load every 10 s, Fig 6.22 protection), seed 2, 200 s; "
+                        f"settled start at {th0:.1f} deg / {l0:.0f} N m")
+
+
 def _cycle(name: str, duration_s: float, strategy: str) -> TestSpec:
     # window from 1 s: the plant's step-0 state has no combustion yet (AFR 0) and step 0 is the start-up
     # watchdog step (bench.py)
@@ -234,6 +251,9 @@ EXPERIMENTS: dict[str, ExperimentSpec] = {e.name: e for e in (
     ExperimentSpec(
         "section6_6", "The four tests of 6.6.1-6.6.2 (Figs 6.26/6.27 throttle profiles)", "Figs 6.28-6.31",
         tuple(_six_six_test(k) for k in SECTION_6_6), ALL_CONTROLLERS, "transient"),
+    ExperimentSpec(
+        "random", "Random throttle/load protocol of 6.5 (table 6.5 style)", "table 6.5 (NN tests), Fig 6.22",
+        (_random_test(),), ALL_CONTROLLERS, "transient"),
     ExperimentSpec(
         "cycles", "Drive cycles with the vehicle (table 4.2), desired AFR 14.664", "tables 6.7-6.9",
         (_cycle("ftp75", 1874.0, "ftp75"), _cycle("nedc", 1180.0, "nedc"),
