@@ -243,6 +243,9 @@ def test_up_node_exiting_nonzero_fails_the_scenario(ros_env, tmp_path):
     ("nodes:\n  - {pkg: a, exe: b}\nend: {node: zz}\n", "end.node 'zz' is not one of ['b']"),
     ("nodes:\n  - {pkg: a, exe: b}\nend: {duration_s: -1}\n", "end.duration_s must be a positive"),
     ("nodes:\n  - {pkg: a, exe: b}\n  - {pkg: a, exe: b}\n", "duplicate node name(s) ['b']"),
+    ("nodes:\n  - {pkg: a, exe: b}\nend: {fail_on: [stall]}\n", "end.fail_on needs an engine_plant_node node"),
+    ("nodes:\n  - {pkg: engine_plant_node, exe: engine_plant_node}\nend: {fail_on: [stal]}\n",
+     "end.fail_on: unknown state(s) ['stal']"),
 ])
 def test_scenario_validation_names_the_field(tmp_path, text, message):
     path = tmp_path / "bad.yaml"
@@ -250,6 +253,17 @@ def test_scenario_validation_names_the_field(tmp_path, text, message):
     with pytest.raises(ValueError) as err:
         cli.load_scenario(path)
     assert message in str(err.value)
+
+
+def test_end_fail_on_becomes_the_plant_parameter(tmp_path):
+    """``end.fail_on`` is handed to the plant as its ``fail_on`` parameter (the plant then exits 3 on the state,
+    test/plant_node/test_lockstep.py), leaving the other nodes and an explicit plant setting alone."""
+    path = tmp_path / "sc.yaml"
+    path.write_text("nodes:\n  - {name: plant, pkg: engine_plant_node, exe: engine_plant_node}\n"
+                    "  - {name: other, pkg: a, exe: b}\nend: {node: plant, fail_on: [stall, misfire]}\n")
+    sc = cli.load_scenario(path)
+    by = {n.name: n for n in sc.nodes}
+    assert by["plant"].parameters["fail_on"] == "stall,misfire" and "fail_on" not in by["other"].parameters
 
 
 def test_repo_demo_scenario_is_valid():

@@ -173,8 +173,19 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     _require(not dupes, f"{path}: duplicate node name(s) {dupes}")
     end = data.get("end") or {}
     _require(isinstance(end, dict), f"{path}: 'end' must be a mapping")
-    unknown = set(end) - {"node", "duration_s", "timeout_s", "shutdown_timeout_s"}
+    unknown = set(end) - {"node", "duration_s", "timeout_s", "shutdown_timeout_s", "fail_on"}
     _require(not unknown, f"{path}: end: unknown field(s) {sorted(unknown)}")
+    fail_on = end.get("fail_on") or []
+    _require(isinstance(fail_on, list) and all(isinstance(x, str) for x in fail_on),
+             f"{path}: end.fail_on must be a list of abnormal states (stall, rev_limit, misfire, fuel_cut, watchdog)")
+    if fail_on:   # the plant ends the run (exit 3) when such a state begins: a failed node fails the scenario
+        from engine_plant_node.core.abnormal import STATES
+        bad = [x for x in fail_on if x not in STATES]
+        _require(not bad, f"{path}: end.fail_on: unknown state(s) {bad} (known: {', '.join(STATES)})")
+        plants = [n for n in nodes if n.pkg == "engine_plant_node" and n.exe == "engine_plant_node"]
+        _require(bool(plants), f"{path}: end.fail_on needs an engine_plant_node node")
+        for n in plants:
+            n.parameters.setdefault("fail_on", ",".join(fail_on))
     end_node = end.get("node")
     _require(end_node is None or end_node in names, f"{path}: end.node {end_node!r} is not one of {names}")
     for key in ("duration_s", "timeout_s", "shutdown_timeout_s"):
