@@ -83,9 +83,10 @@ def test_demo_scenario():
 
     d = load_demo(REPO / "scenarios" / "demo_cycle.yaml")
     assert d["drive"]["scenario"] == "ece15" and d["plant"]["mode"] == "lockstep"
-    assert d["at_step"] * 0.01 == pytest.approx(d["plant"]["duration_s"] / 2)   # swap halfway
     kinds = {n.name: n.parameters["controller"] for n in d["controllers"]}
-    assert kinds[d["active"]] == "pid" and kinds[d["target"]] in ("fuzzy_pid", "nn")
+    # PID -> ecu -> NN (issue 13: a live swap PID -> ecu -> NN during a drive cycle), in cruise segments
+    assert kinds[d["active"]] == "pid" and [kinds[t] for t, _ in d["swaps"]] == ["ecu", "nn"]
+    assert [k for _, k in d["swaps"]] == [7000, 15000] and 15000 * 0.01 < d["plant"]["duration_s"]
 
 
 def test_pulse_profiles_step_at_every_edge_and_hold_the_speed():
