@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VehicleState.msg"
   "msg/CatalystState.msg"
   "msg/ControllerStatus.msg"
+  "msg/InjectorGrant.msg"
   "srv/SwitchController.srv"
   DEPENDENCIES std_msgs
 )

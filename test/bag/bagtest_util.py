@@ -50,7 +50,8 @@ def catalyst(k: int, afr: float, nox: float, hc: float, co: float) -> bytes:
 def injector(k: int, g_s: float = 1.2) -> bytes:
     M = T.bench_typestore().types["afr_hil_msgs/msg/InjectorCommand"]
     return T.encode("afr_hil_msgs/msg/InjectorCommand",
-                    M(header=_hdr(k), step=k, fuel_mass_flow_g_s=g_s, controller_name="pid"))
+                    M(header=_hdr(k), step=k, fuel_mass_flow_g_s=g_s, controller_name="pid", source_node="/pid_ctrl",
+                      release=False))
 
 
 def clock(k: int) -> bytes:

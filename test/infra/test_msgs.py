@@ -79,3 +79,24 @@ def test_serialized_values_are_exact():
     c = InjectorCommand(step=5, fuel_mass_flow_g_s=0.136, controller_name="stoich_ff")
     back = deserialize_message(serialize_message(c), InjectorCommand)
     assert (back.step, back.fuel_mass_flow_g_s, back.controller_name) == (5, 0.136, "stoich_ff")
+
+
+def test_injector_identity_and_grant_fields_survive_serialization():
+    """The arbiter's contract (ARCHITECTURE.md "Injector arbiter"): the sender's name and release flag on every
+    command, the grant with per-source stray counts, the abnormal-state episodes on the diagnostics."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from afr_hil_msgs.msg import InjectorCommand, InjectorGrant, PlantDiagnostics
+
+    c = InjectorCommand(step=7, fuel_mass_flow_g_s=0.5, controller_name="pid", source_node="/pid_ctrl", release=True)
+    back = deserialize_message(serialize_message(c), InjectorCommand)
+    assert (back.source_node, back.release) == ("/pid_ctrl", True)
+    g = InjectorGrant(owner="/b_ctrl", since_step=150, previous_owner="/pid_ctrl", reason=InjectorGrant.REASON_CLAIM,
+                      stray_commands=5, stray_sources=["/stray", ""], stray_counts=[4, 1])
+    back = deserialize_message(serialize_message(g), InjectorGrant)
+    assert (back.owner, back.since_step, list(back.stray_sources), list(back.stray_counts)) == \
+        ("/b_ctrl", 150, ["/stray", ""], [4, 1])
+    assert InjectorGrant.REASON_RELEASE == 1 and InjectorGrant.REASON_STRAY == 5   # = core.injector_arbiter
+    d = PlantDiagnostics(stall_episodes=2, stall_s=1.5, abnormal_active="stall,watchdog", stray_injector_commands=3)
+    back = deserialize_message(serialize_message(d), PlantDiagnostics)
+    assert (back.stall_episodes, back.stall_s, back.abnormal_active, back.stray_injector_commands) == \
+        (2, 1.5, "stall,watchdog", 3)

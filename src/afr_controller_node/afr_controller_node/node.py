@@ -188,7 +188,10 @@ class AfrControllerNode(LifecycleNode):
         reply = None
         for i, a in enumerate(actions):
             if isinstance(a, PublishCommand):
-                self._publish_cmd(a.step, a.fuel_kg_s)
+                # the node's last command before it releases the injector says so (the plant's arbiter hands
+                # the grant over after this step; the status that follows says the same on another topic)
+                release = any(isinstance(b, Deactivate) for b in actions[i + 1:])
+                self._publish_cmd(a.step, a.fuel_kg_s, release)
             elif isinstance(a, PublishStatus):
                 self._publish_status(a)
             elif isinstance(a, Activate):
@@ -234,13 +237,15 @@ class AfrControllerNode(LifecycleNode):
         m.last_command_g_s = float(kg_s_to_g_s(st.last_command_kg_s))
         self.status_pub.publish(m)
 
-    def _publish_cmd(self, k: int, fuel_kg_s: float) -> None:
+    def _publish_cmd(self, k: int, fuel_kg_s: float, release: bool = False) -> None:
         m = InjectorCommand()
         m.header.stamp = self.get_clock().now().to_msg()
-        m.header.frame_id = self.fqn  # source identification (the bench checks one source per step)
+        m.header.frame_id = self.fqn  # kept for bags and tools that read the source there
         m.step = int(k)
         m.fuel_mass_flow_g_s = float(kg_s_to_g_s(fuel_kg_s))
         m.controller_name = self.kind
+        m.source_node = self.fqn      # the plant's arbiter applies only the granted node's commands
+        m.release = bool(release)
         self.cmd_pub.publish(m)
 
     def _client(self, node: str):
@@ -302,7 +307,7 @@ class AfrControllerNode(LifecycleNode):
         if self.machine is None:
             return
         self._run(self.machine.on_command(int(msg.step), g_s_to_kg_s(msg.fuel_mass_flow_g_s),
-                                          msg.header.frame_id))
+                                          msg.source_node or msg.header.frame_id))
 
     def _on_status(self, msg: ControllerStatus) -> None:
         if self.machine is None:

@@ -6,7 +6,8 @@
 
 It reads the latched /controller/status of every controller node, sends the request to the active node (or
 to the target when no node is active, e.g. after the active one died), then waits until the target reports
-itself active. Exit code 0 on success, 1 on failure or timeout, 2 on bad usage.
+itself active, and (when a plant publishes /plant/injector_grant) until the plant granted it the injector,
+which it prints. Exit code 0 on success, 1 on failure or timeout, 2 on bad usage.
 """
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ import argparse
 import os
 import sys
 import time
+
+GRANT_WAIT_S = 2.0   # wait this long for the plant's grant after the target reported active [s]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.node import Node
 
-    from afr_hil_msgs.msg import ControllerStatus
+    from afr_hil_msgs.msg import ControllerStatus, InjectorGrant
     from afr_hil_msgs.srv import SwitchController
 
     from afr_hil_common.ros_qos import STATUS_QOS
@@ -41,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     statuses: dict[str, ControllerStatus] = {}
     node.create_subscription(ControllerStatus, "/controller/status",
                              lambda m: statuses.__setitem__(m.node_name, m), STATUS_QOS)
+    grants: list = []   # the plant's injector grant (latched): the switch's result seen from the plant
+    node.create_subscription(InjectorGrant, "/plant/injector_grant", grants.append, STATUS_QOS)
 
     def alive() -> set[str]:
         return {(ns.rstrip("/") + "/" + n) for n, ns in node.get_node_names_and_namespaces()}
@@ -117,6 +122,15 @@ def main(argv: list[str] | None = None) -> int:
         old = [n for n in active if n != target]
         step = res.switched_at_step or statuses[target].last_step
         print(f"switched {old[0] if old else '(none)'} -> {target} ({statuses[target].controller}) at step {step}")
+        plant = lambda: bool(grants) or node.count_publishers("/plant/injector_grant") > 0  # noqa: E731
+        if plant() or spin_for(0.5, until=plant):   # a plant publishes grants (its discovery may lag the peers')
+            if spin_for(min(GRANT_WAIT_S, max(deadline - time.monotonic(), 0.5)),
+                        until=lambda: any(g.owner == target for g in grants)):
+                g = next(g for g in grants if g.owner == target)
+                print(f"plant: injector granted to {target} from step {g.since_step} "
+                      f"(before: {g.previous_owner or 'nobody'})")
+            else:   # the plant grants on the target's first command: a paused lockstep sends none
+                print(f"switch: the plant has not granted {target} the injector yet", file=sys.stderr)
         return 0
     finally:
         node.destroy_node()

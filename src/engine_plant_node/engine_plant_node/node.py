@@ -21,16 +21,17 @@ from rclpy.node import Node
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from afr_hil_common.lockstep import CONTROL_RATE_HZ, INJECTOR_TIMEOUT_S, REPUBLISH_S
-from afr_hil_common.ros_qos import LOCKSTEP_QOS, WRITER_QOS
+from afr_hil_common.ros_qos import LOCKSTEP_QOS, STATUS_QOS, WRITER_QOS
 from afr_hil_common.sensors import sensors_to_wire
 from afr_hil_common.units import g_s_to_kg_s, rpm_to_rad_s
-from afr_hil_msgs.msg import (EcuSensors, EngineState, InjectorCommand, LambdaSensor, LoadCommand,
-                              PlantDiagnostics, ThrottleCommand)
+from afr_hil_msgs.msg import (ControllerStatus, EcuSensors, EngineState, InjectorCommand, InjectorGrant,
+                              LambdaSensor, LoadCommand, PlantDiagnostics, ThrottleCommand)
 from afr_hil_spin import HotLoop
 
 from .core import EngineInputs, EngineSim, load_engine_params, packed, sensors_from_outputs
 from .core import layout as L
 from .core.abnormal import AbnormalStates, describe
+from .core.injector_arbiter import REASON_NAMES, STRAY, InjectorArbiter
 from .core.lockstep import Action, LockstepMachine
 from .core.loop_stats import LoopStats
 from .core.steady_torque import steady_speed_rpm
@@ -43,6 +44,7 @@ except ImportError:  # pragma: no cover - rosgraph_msgs ships with rclpy
     Clock = None
 
 PROGRESS_EVERY_STEPS = 1000    # lockstep: log the simulated time every 10 s at 100 Hz
+GRAPH_CACHE_S = 0.2            # reuse the /plant/injector_cmd publisher list this long (a graph query per poll)
 LOAD_MODE_NAMES = {LoadCommand.MODE_TORQUE: "torque", LoadCommand.MODE_SPEED: "speed",
                    LoadCommand.MODE_VEHICLE: "vehicle"}
 
@@ -58,7 +60,8 @@ PARAMS = {
                                  "initial_load_nm (settled start at the first operating point)"),
     "initial_throttle_deg": (8.58, "throttle the initial manifold state is settled for [deg]"),
     "initial_load_nm": (0.0, "load torque until the first LoadCommand [N m]"),
-    "watchdog_steps": (10, "control steps without an injector command before open-loop stoichiometric fallback"),
+    "watchdog_steps": (10, "control steps without an injector command before open-loop stoichiometric fallback "
+                           "(and the silent owner loses the injector grant)"),
     "injector_timeout_s": (INJECTOR_TIMEOUT_S, "lockstep: wall time to wait for the injector command of a step [s]"),
     "republish_s": (REPUBLISH_S, "lockstep: re-publish step k if no command arrived for it within this time [s]"),
     "wait_for_peers_s": (15.0, "wait this long for subscribers/publishers to match before starting [s]"),
@@ -158,9 +161,15 @@ class EnginePlantNode(Node):
         self.load = {"mode": g("dyno_mode"), "torque": float(g("initial_load_nm")),
                      "speed_rad_s": self.sim.x[L.S_OMEGA], "inertia": 0.0, "clutch": True}
         self.fuel_new: tuple[float, str] | None = None
-        # a controller that exists is waited for; without one the watchdog's fallback fuel applies at once
+        # one owner for the injector (core/injector_arbiter.py); only the owner (or, without one, a node that
+        # may claim it) is waited for; without one the watchdog's fallback fuel applies at once
+        self.arbiter = InjectorArbiter(int(g("watchdog_steps")))
+        self._strays_seen: dict[str, int] = {}
+        self._strays_published = 0
+        self._pubs_cache: tuple[float, set[str]] = (-1e9, set())
+        self.grant_log: list[str] = []      # grant changes, for the summary
         self.lockstep = LockstepMachine(self.injector_timeout_s, self.republish_s, duration_s=self.duration_s,
-                                        controller_present=lambda: self._count_pub("/plant/injector_cmd") > 0,
+                                        controller_present=self._injector_expected,
                                         initial_inputs={"throttle": self.throttle_deg, "load": dict(self.load)})
         self.substituted_flag = False   # the state published next came from a substituted throttle/load
         self.k = 0
@@ -181,10 +190,16 @@ class EnginePlantNode(Node):
         self.pub_sensors = pub(EcuSensors, "/engine/sensors")
         self.pub_lambda = pub(LambdaSensor, "/engine/lambda")
         self.pub_diag = pub(PlantDiagnostics, "/plant/diagnostics")
+        self.pub_grant = self.create_publisher(   # latched: a late reader still learns who owns the injector
+            InjectorGrant, "/plant/injector_grant", STATUS_QOS,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self.pub_clock = pub(Clock, "/clock") if Clock is not None and self.mode == "lockstep" else None
         self.sub_thr = sub(ThrottleCommand, "/plant/throttle_cmd", self._on_throttle)
         self.sub_load = sub(LoadCommand, "/plant/load_cmd", self._on_load)
         self.sub_inj = sub(InjectorCommand, "/plant/injector_cmd", self._on_injector)
+        self.sub_status = self.create_subscription(
+            ControllerStatus, "/controller/status", self._on_status, STATUS_QOS,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.get_logger().info(
             f"{self.engine.name}: {self.mode}, {rate:g} Hz control, {dt * 1e3:g} ms physics, start at "
             f"{speed0:.0f} rpm / {float(g('initial_throttle_deg')):g} deg, "
@@ -232,8 +247,67 @@ class EnginePlantNode(Node):
         if not math.isfinite(msg.fuel_mass_flow_g_s):
             return self._reject("injector command", f"fuel_mass_flow_g_s = {msg.fuel_mass_flow_g_s}")
         cmd = (g_s_to_kg_s(msg.fuel_mass_flow_g_s), msg.controller_name or "?")
-        self.fuel_new = cmd
-        self._answered("injector", msg.step, cmd)
+        self._apply_injector(self.arbiter.command(msg.source_node, int(msg.step), cmd, bool(msg.release)))
+
+    def _on_status(self, msg: ControllerStatus) -> None:
+        self._apply_injector(self.arbiter.status(msg.node_name, bool(msg.active), int(msg.last_step)))
+
+    def _apply_injector(self, commands: list) -> None:
+        """The commands the arbiter lets through (only the owner's), then its news: grant changes, strays."""
+        for step, cmd in commands:
+            self.fuel_new = cmd
+            self._answered("injector", step, cmd)
+        self._report_arbiter()
+
+    def _report_arbiter(self) -> None:
+        a = self.arbiter
+        for ch in a.pop_changes():
+            self._publish_grant(ch.owner, ch.since_step, ch.previous_owner, ch.reason)
+            if ch.reason != STRAY:
+                text = (f"injector grant: {ch.owner or 'nobody'} from step {ch.since_step} "
+                        f"({REASON_NAMES[ch.reason]}; before: {ch.previous_owner or 'nobody'})")
+                self.grant_log.append(text)
+                self.get_logger().info(text)
+        if a.stray_total != sum(self._strays_seen.values()):
+            for src, n in a.strays.items():
+                if n != self._strays_seen.get(src, 0):
+                    self._warn(f"stray {src}", f"ignored {n} injector command(s) from {src or '(no source_node)'}: "
+                                               f"the injector is granted to {a.owner or 'nobody'}")
+            self._strays_seen = dict(a.strays)
+
+    def _publish_grant(self, owner, since_step: int, previous, reason: int) -> None:
+        g = InjectorGrant()
+        self._stamp(g)
+        g.owner, g.since_step, g.previous_owner = owner or "", max(int(since_step), 0), previous or ""
+        g.reason = int(reason)
+        strays = sorted(self.arbiter.strays.items())
+        g.stray_commands = self._strays_published = self.arbiter.stray_total
+        g.stray_sources, g.stray_counts = [s for s, _ in strays], [n for _, n in strays]
+        self.pub_grant.publish(g)
+
+    def _injector_publishers(self, fresh: bool) -> set[str]:
+        t, pubs = self._pubs_cache
+        now = time.monotonic()
+        if fresh or now - t > GRAPH_CACHE_S:
+            pubs = {(i.node_namespace.rstrip("/") + "/" + i.node_name)
+                    for i in self.get_publishers_info_by_topic("/plant/injector_cmd")}
+            self._pubs_cache = (now, pubs)
+        return pubs
+
+    def _injector_expected(self) -> bool:
+        """The lockstep question: is an injector command for step k coming? Only from the owner or, without
+        one, a node that may claim (standby controllers do not count). A 'no' is checked on a fresh graph view:
+        it advances the step without a command."""
+        pubs = self._injector_publishers(False)
+        owner = self.arbiter.owner
+        fresh = owner is not None and owner not in pubs   # 'gone' is decided on a fresh view only
+        if fresh:
+            pubs = self._injector_publishers(True)
+        expected = self.arbiter.expects_command(self.k, pubs)
+        if not expected and not fresh:
+            expected = self.arbiter.expects_command(self.k, self._injector_publishers(True))
+        self._report_arbiter()
+        return expected
 
     def _answered(self, what: str, step: int, payload) -> None:
         if self.mode != "lockstep":     # real time applies the latest command, whatever its step
@@ -247,7 +321,7 @@ class EnginePlantNode(Node):
     def _advance(self, throttle_deg: float, load: dict, fuel: tuple[float, str] | None) -> None:
         fb = fallback_fuel_kg_s(float(self.sim.outputs[L.O_MDOT_TH]), self.engine.fuel.afr_stoich)
         fuel_kg_s, source = self.watchdog.update(None if fuel is None else fuel[0],
-                                                 "" if fuel is None else fuel[1], fb)
+                                                 "" if fuel is None else fuel[1], fb, hold=self.arbiter.holds)
         inp = EngineInputs(throttle_deg=throttle_deg, fuel_inj_kg_s=fuel_kg_s, load_mode=load["mode"],
                            load_torque_nm=load["torque"], speed_setpoint_rad_s=load["speed_rad_s"],
                            extra_inertia_kg_m2=load["inertia"], clutch_closed=load["clutch"],
@@ -257,6 +331,8 @@ class EnginePlantNode(Node):
             self.clamped += 1
             self._warn("clamp", f"step {self.k}: input out of range, clamped (clamped so far: {self.clamped})")
         self.source = source
+        self.arbiter.advanced(self.k)
+        self._report_arbiter()
         self.k += 1
 
     def _stamp(self, msg) -> None:
@@ -329,11 +405,20 @@ class EnginePlantNode(Node):
         d.step, d.mode = self.k, self.mode
         d.rejected_inputs, d.clamped_inputs = self.rejected, self.clamped
         d.watchdog_activations = self.watchdog.activations
+        d.stray_injector_commands = self.arbiter.stray_total
+        d.injector_owner = self.arbiter.owner or ""
+        for state, (n, total_s) in self.abnormal.totals(float(self.sim.x[L.S_TIME])).items():
+            setattr(d, f"{state}_episodes", n)
+            setattr(d, f"{state}_s", float(total_s))
+        d.abnormal_active = ",".join(self.abnormal.active())
         sm = self.stats.summary()
         d.missed_deadlines = sm["missed_deadlines"]
         d.loop_time_p50_ms, d.loop_time_p99_ms = sm["compute_p50_ms"], sm["compute_p99_ms"]
         d.loop_time_max_ms, d.period_jitter_p99_ms = sm["compute_max_ms"], sm["lateness_p99_ms"]
         self.pub_diag.publish(d)
+        if self.arbiter.stray_total != self._strays_published:   # the grant topic's stray counts, rate-limited
+            a = self.arbiter
+            self._publish_grant(a.owner, a.since_step, a.previous_owner, STRAY)
 
     def _finished(self) -> bool:
         return self.duration_s > 0.0 and self.sim.x[L.S_TIME] >= self.duration_s - 1e-9
@@ -348,8 +433,11 @@ class EnginePlantNode(Node):
         while rclpy.ok():
             have_inputs = (self.pub_state.get_subscription_count() >= self.min_state_readers
                            and self._count_pub("/plant/throttle_cmd") > 0)
+            # ... and the latched status of every controller node is in: no unannounced publisher claims the
+            # injector because a controller's 'active' had not arrived yet (core/injector_arbiter.py)
             have_ctrl = (self.pub_sensors.get_subscription_count() >= self.min_sensors_readers
-                         and self._count_pub("/plant/injector_cmd") > 0)
+                         and self._count_pub("/plant/injector_cmd") > 0
+                         and len(self.arbiter.active) >= self._count_pub("/controller/status"))
             if have_inputs and have_ctrl:
                 return
             if time.monotonic() - t0 > self.wait_for_peers_s:
@@ -365,7 +453,8 @@ class EnginePlantNode(Node):
         """The per-step inputs through a lean wait set; the rest (parameters, services) through the executor.
 
         rclpy's executor rebuilds its wait set for every message (afr_hil_spin: ~0.45 ms a lockstep hop here)."""
-        self._hot = HotLoop(executor, self, ("/plant/throttle_cmd", "/plant/load_cmd", "/plant/injector_cmd"))
+        self._hot = HotLoop(executor, self, ("/plant/throttle_cmd", "/plant/load_cmd", "/plant/injector_cmd",
+                                             "/controller/status"))   # a release by status hands over a step
         return self._hot
 
     def run_lockstep(self, executor) -> None:
@@ -450,7 +539,7 @@ class EnginePlantNode(Node):
 
         end = time.monotonic() + timeout_s
         ok = True
-        for p in (self.pub_sensors, self.pub_state, self.pub_lambda, self.pub_diag, self.pub_clock):
+        for p in (self.pub_sensors, self.pub_state, self.pub_lambda, self.pub_diag, self.pub_grant, self.pub_clock):
             if p is not None:
                 ok &= p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
         if not ok:
@@ -480,6 +569,10 @@ class EnginePlantNode(Node):
                             for kind, n in m.substituted.items() if n)
             self.get_logger().info(f"substituted steps (rejected command, last valid one applied): {sub or 'none'}")
         self.get_logger().info(f"abnormal states (episodes, total time): {self.abnormal.summary(sim_t)}")
+        a = self.arbiter
+        strays = ", ".join(f"{s or '(no source_node)'} {n}" for s, n in sorted(a.strays.items())) or "none"
+        self.get_logger().info(f"injector grant: owner {a.owner or 'nobody'}, {len(self.grant_log)} change(s); "
+                               f"stray injector commands ignored: {strays}")
         if rclpy.ok():
             self._publish_diagnostics()
 

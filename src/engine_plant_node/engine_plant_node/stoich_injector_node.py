@@ -2,7 +2,9 @@
 
 Lockstep role (docs/ARCHITECTURE.md): for every ``/engine/sensors`` (afr_hil_msgs/EcuSensors) of step k it
 publishes one ``/plant/injector_cmd`` (afr_hil_msgs/InjectorCommand) with ``step = k``,
-``fuel_mass_flow_g_s = mass_air_flow_g_s / afr_target`` and ``controller_name = "stoich_ff"``. No feedback: it is
+``fuel_mass_flow_g_s = mass_air_flow_g_s / afr_target``, ``controller_name = "stoich_ff"`` and ``source_node`` =
+its fully qualified name. It publishes no /controller/status, so the plant's injector arbiter grants it the
+injector only while no controller node announced itself. No feedback: it is
 the reference "controller" for the plant's benchmarks and the demo, and what a closed-loop controller must beat.
 
 No ECU base functions: an ideal reference injector. The overrun fuel cut and the rev limiter are the ECU's
@@ -109,6 +111,7 @@ class StoichInjectorNode(Node):
         cmd.step = msg.step
         cmd.fuel_mass_flow_g_s = fuel
         cmd.controller_name = CONTROLLER_NAME
+        cmd.source_node = self.get_fully_qualified_name()   # identity for the plant's injector arbiter
         self._pub.publish(cmd)
         self._last_cmd = cmd
         self.answered += 1

@@ -44,9 +44,12 @@ def main() -> int:
     ap.add_argument("--load-nm", type=float, default=None, help="constant load torque instead of the schedule's")
     ap.add_argument("--throttle-deg", type=float, default=None, help="constant throttle instead of the schedule's")
     ap.add_argument("--fuel-g-s", type=float, default=None, help="constant fuel instead of the schedule's")
+    ap.add_argument("--pace-s", type=float, default=0.0, help="wait this long before answering a step (wall time "
+                                                              "[s]: a live switch needs the run to last)")
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=[sys.argv[0]] + ros_args)
     node = Node("script_input")
+    fqn = node.get_fully_qualified_name()   # the injector source identity for the plant's arbiter
     pub_t = node.create_publisher(ThrottleCommand, "/plant/throttle_cmd", QOS)
     pub_l = node.create_publisher(LoadCommand, "/plant/load_cmd", QOS)
     pub_f = node.create_publisher(InjectorCommand, "/plant/injector_cmd", QOS) if args.fuel else None
@@ -61,6 +64,8 @@ def main() -> int:
         if k >= args.steps:
             answered["last"] = k
             return
+        if args.pace_s > 0.0:
+            time.sleep(args.pace_s)
         thr, load, fuel = schedule(k)
         if args.load_nm is not None:
             load = args.load_nm
@@ -73,7 +78,8 @@ def main() -> int:
             pub_t.publish(junk)
             pub_l.publish(LoadCommand(step=k, mode=7, load_torque_nm=1.0))
             if pub_f is not None:
-                pub_f.publish(InjectorCommand(step=k, fuel_mass_flow_g_s=math.inf, controller_name="junk"))
+                pub_f.publish(InjectorCommand(step=k, fuel_mass_flow_g_s=math.inf, controller_name="junk",
+                                              source_node=fqn))
             thr = 500.0                 # out of range: the plant clamps to 90 deg and counts it
         if k in args.nan_throttle_at:
             thr = math.nan
@@ -82,7 +88,7 @@ def main() -> int:
         pub_t.publish(ThrottleCommand(step=k, throttle_deg=thr))
         pub_l.publish(LoadCommand(step=k, mode=LoadCommand.MODE_TORQUE, load_torque_nm=load, clutch_closed=True))
         if pub_f is not None:
-            pub_f.publish(InjectorCommand(step=k, fuel_mass_flow_g_s=fuel, controller_name="script"))
+            pub_f.publish(InjectorCommand(step=k, fuel_mass_flow_g_s=fuel, controller_name="script", source_node=fqn))
         answered["last"] = k
 
     node.create_subscription(EngineState, "/engine/state", on_state, QOS)

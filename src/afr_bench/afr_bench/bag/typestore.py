@@ -35,9 +35,10 @@ BENCH_TOPICS: dict[str, str] = {
     "/vehicle/state": "afr_hil_msgs/msg/VehicleState",
     "/catalyst/state": "afr_hil_msgs/msg/CatalystState",
     "/controller/status": "afr_hil_msgs/msg/ControllerStatus",
+    "/plant/injector_grant": "afr_hil_msgs/msg/InjectorGrant",
 }
 # Topics with a latched (transient-local) publisher in the contract.
-TRANSIENT_LOCAL_TOPICS = frozenset({"/controller/status"})
+TRANSIENT_LOCAL_TOPICS = frozenset({"/controller/status", "/plant/injector_grant"})
 LOCKSTEP_INPUT_TOPICS = ("/plant/throttle_cmd", "/plant/load_cmd")
 
 

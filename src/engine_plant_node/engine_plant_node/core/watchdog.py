@@ -10,6 +10,8 @@ class InjectorWatchdog:
 
     Up to ``timeout_steps - 1`` missing steps the last command is held (an injector driver keeps its last pulse
     width); from ``timeout_steps`` on the fallback fuel is used and ``active`` is set, until a command arrives.
+    ``hold=False`` (nobody owns the injector: core.injector_arbiter) falls back at the first missing step: the
+    last command belongs to a node that gave the injector up or is gone.
     """
     timeout_steps: int
     missed: int = 0
@@ -24,7 +26,8 @@ class InjectorWatchdog:
         if not isinstance(self.timeout_steps, int) or self.timeout_steps < 1:
             raise ValueError(f"watchdog_steps: must be an integer >= 1, got {self.timeout_steps!r}")
 
-    def update(self, command_kg_s: float | None, source: str, fallback_kg_s: float) -> tuple[float, str]:
+    def update(self, command_kg_s: float | None, source: str, fallback_kg_s: float,
+               hold: bool = True) -> tuple[float, str]:
         """Fuel to apply this step [kg/s] and its source name ("watchdog" while falling back)."""
         if command_kg_s is not None:
             self.missed = 0
@@ -32,7 +35,7 @@ class InjectorWatchdog:
             self.last_kg_s, self.last_source = command_kg_s, source
             return command_kg_s, source
         self.missed += 1
-        if self.missed >= self.timeout_steps or self.last_kg_s is None:
+        if self.missed >= self.timeout_steps or self.last_kg_s is None or not hold:
             if not self.active:
                 self.activations += 1
             self.active = True
