@@ -8,7 +8,7 @@ VENV="${AFR_HIL_VENV:-$ROOT/.venv}"
 bash "$ROOT/scripts/bootstrap.sh"
 cd "$ROOT"
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE
-# The closed-loop demo: ECE-15 with the vehicle, plant, PID (active) + fuzzy-PID (standby) controllers, catalyst
+# The closed-loop demo: ECE-15 with the vehicle, plant, PID (active) + ecu and NN (standby) controllers, catalyst
 # and recorder as separate processes, live swaps PID -> ecu -> NN, the bag in bags/demo_cycle and the report in out/demo/.
 # AFR_HIL_SCENARIO=scenarios/demo.yaml runs the plain `afr-bench up` scenario instead (extra args go to `up`).
 if [ -n "${AFR_HIL_SCENARIO:-}" ]; then
