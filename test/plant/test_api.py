@@ -81,7 +81,7 @@ def test_any_finite_input_keeps_outputs_finite_and_bounded(params, thr, fuel, mo
     """For any finite inputs, in or out of range: outputs finite, speed in [0, mechanical max], manifold pressure in
     [1 kPa, ambient], flows and film non-negative, sensor inside its 0.8-1.3 range."""
     sim = EngineSim(params, speed_rpm=start, throttle_deg=10.0)
-    u = np.array([thr, fuel, mode, load, wsp, jx, clutch, spark, mbt])
+    u = np.array([thr, fuel, mode, load, wsp, jx, clutch, spark, mbt, 0.0, 0.0])   # no injector clog, no air leak
     o = sim.advance_vector(u, 200)
     assert np.isfinite(o).all()
     assert 0.0 <= o[L.O_OMEGA] <= params.crankshaft.speed_max_rpm * math.pi / 30.0 + 1e-9

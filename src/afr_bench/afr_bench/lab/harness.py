@@ -68,12 +68,16 @@ class ClosedLoopResult:
 def run_closed_loop(params: EngineParams, profile, controller, control_dt_s: float = 0.01,
                     duration_s: float | None = None, sim: EngineSim | None = None,
                     initial: dict | None = None, spark_advance_deg: float | None = None,
-                    on_step=None) -> ClosedLoopResult:
+                    on_step=None, faults=None) -> ClosedLoopResult:
     """Run plant + profile + controller for ``duration_s`` (default: the profile's duration).
 
     ``controller.step(sensors, dt_s) -> fuel [kg/s]``; ``profile.command(k, time_s, sensors, outputs)`` with
     ``outputs`` a ``PlantOutputs``; ``on_step(k, sensors, outputs_row, fuel_kg_s)`` (raw row) is called each step
     (e.g. progress bars or a live swap).
+
+    ``faults`` (``engine_plant_node.core.faults.FaultSchedule`` or alike, default none): each step it is advanced
+    to the step's time, transforms the sensors before the wire (as the plant node would publish them) and gives
+    the actuator faults (injector clog, air leak) for the kernel's fault inputs. None = the plain path.
     """
     dur = profile.duration_s if duration_s is None else duration_s
     if sim is None:
@@ -87,7 +91,11 @@ def run_closed_loop(params: EngineParams, profile, controller, control_dt_s: flo
     o = sim.outputs
     for k in range(k_steps + 1):
         outs[k] = o
-        sensors = through_wire(sensors_from_outputs(o, params))
+        if faults is None:
+            sensors = through_wire(sensors_from_outputs(o, params))
+        else:
+            faults.update(float(o[L.O_TIME]))
+            sensors = through_wire(faults.apply_sensors(sensors_from_outputs(o, params), control_dt_s))
         if k == k_steps:
             break
         cmd = profile.command(k, float(o[L.O_TIME]), sensors, plant_outputs(o))
@@ -95,6 +103,11 @@ def run_closed_loop(params: EngineParams, profile, controller, control_dt_s: flo
         if on_step is not None:
             on_step(k, sensors, o, f)
         thr[k], load[k], fuel[k] = cmd.throttle_deg, cmd.load_torque_nm, f
-        o = sim.advance_inputs(engine_inputs(cmd, f, spark_advance_deg), n_phys)
+        if faults is None:
+            o = sim.advance_inputs(engine_inputs(cmd, f, spark_advance_deg), n_phys)
+        else:
+            u = engine_inputs(cmd, f, spark_advance_deg).to_vector()
+            u[L.U_INJ_CLOG], u[L.U_AIR_LEAK] = faults.actuators()
+            o = sim.advance_vector(u, n_phys)
     return ClosedLoopResult(time_s=outs[:, L.O_TIME].copy(), outputs=outs, throttle_deg=thr,
                             load_torque_nm=load, fuel_kg_s=fuel, lambda_sensor=outs[:, L.O_LAMSENS].copy())

@@ -37,6 +37,8 @@ nn:
   handover_tau_s: {value: 0.5, unit: s, source: "bumpless take-over offset decay"}
   output_min: {value: -0.35, unit: "-", source: "same trim limits as the PID"}
   output_max: {value: 0.35, unit: "-", source: "same trim limits as the PID"}
+  trim_ki_per_s: {value: 0.1, unit: 1/s, source: "adaptive trim (core/nn.py), chosen on this plant: 1.0/s made a +-6 % limit cycle at idle (850 rpm, longest sensor delay); 0.3/s learned the network's own 2 % offset at the 5.3.3 step test's first point and carried it past the step (settling 6.4 s); 0.1/s (time constant ~10 s): idle within 1 %, step settling 0.72 s as without trim"}
+  trim_limit: {value: 0.2, unit: "-", source: "chosen: within the +-0.35 correction range; a larger fuel-path error is a fault, not a trim"}
 ecu_functions:
   # ECU base functions in front of every controller kind (core/ecu_functions.py): overrun fuel cut-off and rev
   # limiter moved here from the plant (a real ECU decides them; the plant only reports a zero fuel command).

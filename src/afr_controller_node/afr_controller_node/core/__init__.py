@@ -30,13 +30,13 @@ def load_params(config: str | dict | None = None, overrides: dict | None = None)
 
 
 def make_controller(kind: str, config: str | dict | None = None, overrides: dict | None = None,
-                    nn_weights: NnWeights | None = None, ecu_calibration=None, ecu_config=None):
+                    nn_weights: NnWeights | None = None, ecu_calibration=None, ecu_config=None, diagnosis=None):
     """Build the controller ``kind`` (pid | fuzzy_pid | nn | ecu) from the YAML config, wrapped in the ECU base
     functions of its ``ecu_functions`` section (every kind: the one place that decides fuel cuts).
 
     ``overrides["ecu"]`` (plain values by field) and ``ecu_config`` (file name, path or document; None = the
     shipped ecu.yaml) set the ``ecu`` kind's design parameters; ``ecu_calibration`` is an ``EcuCalibration``, a
-    path or None (the shipped calibration)."""
+    path or None (the shipped calibration). ``diagnosis``: ``DiagnosisParams`` (None = config/diagnosis.yaml)."""
     overrides = dict(overrides or {})
     ecu_overrides = overrides.pop("ecu", None)
     p = load_params(config, overrides)
@@ -49,7 +49,7 @@ def make_controller(kind: str, config: str | dict | None = None, overrides: dict
         if ecu_overrides:
             raise ValueError(f"ecu: parameters given for controller kind {kind!r}")
         inner = _make_inner(kind, p, nn_weights)
-    return EcuBaseFunctions(inner, p["ecu_functions"])
+    return EcuBaseFunctions(inner, p["ecu_functions"], diagnosis)
 
 
 def _make_inner(kind: str, p: dict, nn_weights: NnWeights | None):

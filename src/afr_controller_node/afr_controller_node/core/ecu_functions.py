@@ -27,6 +27,13 @@ Optional controller members (``AfrController`` protocol, core/base.py): ``coast(
 instead of ``step`` while the fuel is cut (hold the closed-loop state, note that zero fuel was injected: film
 estimates decay, integrators hold); ``loop_inhibited`` (bool) is set before every step/track: True = run open
 loop on the feedforward with the trim held, as on a lambda fault but not counted as a sensor fault.
+
+On-board diagnosis (diagnosis.py) runs after every fuel decision on the raw sensors: the common lambda monitors for
+every kind, the air and trim monitors for the ``ecu``. Its active codes select the degraded modes: a lambda code
+holds the inner's closed loop (``loop_inhibited``; the ecu's trims go back to a snapshot from before the fault),
+a MAF/MAP code sets the ecu's ``air_mode`` -- when ``diagnosis.degraded_modes`` is on (config/diagnosis.yaml; off
+by default: report only). ``ctrl.diagnosis.active_codes()`` / ``.events`` are what a node publishes. With no code
+active, or the degraded modes off, nothing changes the fuel (bit-exact with the diagnosis off).
 """
 from __future__ import annotations
 
@@ -35,7 +42,12 @@ from dataclasses import dataclass
 
 from afr_hil_common.params import check_range
 
+from functools import lru_cache
+
+from afr_hil_common.lambda_sensor_model import LambdaSensorModel
+
 from .base import CleanSensors, SensorLike, check_dt, clean_sensors, param
+from .diagnosis import Diagnosis, DiagnosisParams, load_diagnosis_params
 
 FUELLED, ARMING, CUT, RESUME = "fuelled", "arming", "cut", "resume"
 _EPS_S = 1e-9           # timers compare against accumulated dt: absorb the float rounding of n * dt
@@ -148,17 +160,51 @@ class EcuStatus:
     loop_inhibited: bool
 
 
+@lru_cache(maxsize=1)
+def _shipped_diagnosis_params() -> DiagnosisParams:
+    return load_diagnosis_params()
+
+
+def make_diagnosis(inner, params: DiagnosisParams | None = None) -> Diagnosis:
+    """The diagnosis that fits ``inner``: full (air model, trim deviation) for the ecu, common otherwise."""
+    p = params or _shipped_diagnosis_params()
+    cal = getattr(inner, "cal", None)
+    if cal is not None and hasattr(inner, "observer"):
+        sensor = LambdaSensorModel(transport_deg=cal.sensor_transport_deg, tau_s=cal.sensor_tau_s)
+        return Diagnosis(p, inner.ffp, sensor, air_model=(inner.observer.port_air_kg_s, cal.manifold_volume_m3,
+                                                          cal.gas_constant_j_kg_k), full=True)
+    ip = getattr(inner, "params", None)
+    limits = None
+    if hasattr(ip, "u_min"):
+        limits = (ip.u_min, ip.u_max)
+    elif hasattr(ip, "output_min"):
+        limits = (ip.output_min, ip.output_max)
+    ff = getattr(inner, "ff", None)
+    return Diagnosis(p, ff.params if ff is not None else None, trim_limits=limits)
+
+
+def _trim_of(inner) -> float | None:
+    """The inner's closed-loop trim [-] (ecu: short + long term; pid: u; nn: the network ratio)."""
+    if hasattr(inner, "observer"):
+        return inner.info.correction
+    core = getattr(inner, "core", None)
+    if core is not None and hasattr(core, "u"):
+        return core.u
+    return getattr(inner, "y_held", None)
+
+
 class EcuBaseFunctions:
     """Wraps an ``AfrController`` (``inner``) and is one: the base functions decide, the inner fuels.
 
     Unknown attributes are the inner's (``ctrl.info``, ``ctrl.params``, ``ctrl.ff`` ... keep working).
     """
 
-    def __init__(self, inner, params: EcuFunctionsParams | None = None):
+    def __init__(self, inner, params: EcuFunctionsParams | None = None, diagnosis: DiagnosisParams | None = None):
         self.inner = inner
         self.ecu_params = params or EcuFunctionsParams()
         self.overrun = OverrunFuelCut(self.ecu_params)
         self.rev = RevLimiter(self.ecu_params)
+        self.diagnosis = make_diagnosis(inner, diagnosis)
         self._rev_hold_s = 0.0        # closed-loop hold left after the rev limiter released [s]
         self._inhibit(False)
 
@@ -176,12 +222,35 @@ class EcuBaseFunctions:
         self.inner.reset()
         self.overrun.reset()
         self.rev.reset()
+        self.diagnosis.reset()
         self._rev_hold_s = 0.0
         self._inhibit(False)
 
     def _inhibit(self, on: bool) -> None:
-        self.loop_inhibited = on
-        self.inner.loop_inhibited = on
+        self.loop_inhibited = on        # the base functions' own hold (status)
+        self.inner.loop_inhibited = on or self._lambda_degraded()
+
+    def _lambda_degraded(self) -> bool:
+        d = self.diagnosis
+        return d.p.degraded_modes and d.lambda_degraded
+
+    def _diagnose(self, sensors: SensorLike, cs: CleanSensors, fuel: float, cut: bool, dt: float) -> None:
+        """Run the monitors on this step and switch the degraded modes for the next one."""
+        d = self.diagnosis
+        was_degraded = self._lambda_degraded()
+        extra = getattr(getattr(self.inner, "info", None), "extra", None) or {}
+        d.observe(sensors, cs, fuel, dt, fuelled=not (cut or self.loop_inhibited),
+                  air_now_kg_s=extra.get("air_now_kg_s"), trim=_trim_of(self.inner))
+        if not d.p.degraded_modes:      # report only: the codes change nothing in the fuelling
+            return
+        if d.lambda_degraded and not was_degraded:
+            onset = d.lambda_onset_s()
+            restore = getattr(self.inner, "restore_trims", None)
+            if restore is not None and onset is not None:
+                restore(onset)
+        if hasattr(self.inner, "air_mode"):
+            self.inner.air_mode = d.air_mode
+        self.inner.loop_inhibited = self.loop_inhibited or d.lambda_degraded
 
     def _decide(self, cs: CleanSensors, dt: float) -> bool:
         """Advance both machines one step; True = fuel cut. Sets the inner's loop hold for this step."""
@@ -210,8 +279,10 @@ class EcuBaseFunctions:
     def step(self, sensors: SensorLike, dt_s: float) -> float:
         """Injected fuel [kg/s]: 0 while cut, else the inner's (enriched during the post-overrun hold)."""
         dt = check_dt(dt_s)
-        if self._decide(clean_sensors(sensors), dt):
+        cs = clean_sensors(sensors)
+        if self._decide(cs, dt):
             self._coast(sensors, dt)
+            self._diagnose(sensors, cs, 0.0, True, dt)
             return 0.0
         fuel = self.inner.step(sensors, dt)
         if self.overrun.state == RESUME and self.ecu_params.resume_enrichment > 0.0:
@@ -219,15 +290,18 @@ class EcuBaseFunctions:
             ff = getattr(self.inner, "ff", None)
             if ff is not None:
                 fuel = ff.limit(fuel)
+        self._diagnose(sensors, cs, fuel, False, dt)
         return fuel
 
     def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
         """Standby: the machines run as if active (a later take-over is aligned); a zero applied command is a
         coast for the inner (no integrator wind-up against a cut it did not decide), else the inner tracks."""
         dt = check_dt(dt_s)
-        self._decide(clean_sensors(sensors), dt)
+        cs = clean_sensors(sensors)
+        cut = self._decide(cs, dt)
         if not (applied_fuel_kg_s == 0.0 and self._coast(sensors, dt)):
             self.inner.track(sensors, applied_fuel_kg_s, dt)
+        self._diagnose(sensors, cs, applied_fuel_kg_s, cut or applied_fuel_kg_s == 0.0, dt)
 
     def status(self) -> EcuStatus:
         o = self.overrun

@@ -282,6 +282,8 @@ class NnParams:
     handover_tau_s: float = param(0.5, "s")  # bumpless take-over: decay time of the initial offset [s]
     output_min: float = param(-0.35, "-")  # limits on the relative correction y [-] (same as the PID trim limits)
     output_max: float = param(0.35, "-")
+    trim_ki_per_s: float = param(0.1, "1/s")  # adaptive trim: integral gain on the relative lambda error [1/s]
+    trim_limit: float = param(0.2, "-")  # |trim| bound [-] (a fuel-path error larger than this is a fault)
 
     def __post_init__(self):
         if not isinstance(self.weights, str) or not self.weights:
@@ -289,13 +291,26 @@ class NnParams:
         check_range("handover_tau_s", self.handover_tau_s, 0.0, 100.0)
         check_range("output_min", self.output_min, -1.0, 0.0)
         check_range("output_max", self.output_max, 0.0, 10.0)
+        check_range("trim_ki_per_s", self.trim_ki_per_s, 0.0, 100.0)
+        check_range("trim_limit", self.trim_limit, 0.0, 0.5)
 
 
 class NnController:
     """Off-line-trained NN controller (``name = "nn"``): fuel = ff (1 + NN(Test 10 inputs)).
 
-    It has no integral state; for a bumpless take-over the ratio between the command that was applied and the
-    NN's own command at the hand-over is kept as a multiplicative offset that decays with ``handover_tau_s``.
+    Adaptive trim (what the network lacks on drive cycles: it has no integral action, so any fuel-path error
+    or operating point its training did not cover stays as a lambda offset): a slow integral of the relative
+    lambda error e = lambda_F / lambda_D - 1 as a multiplicative trim on the network's fuel,
+
+        trim[k] = clip(trim[k-1] + trim_ki_per_s e[k] dt, -trim_limit, trim_limit)
+        fuel    = ff (1 + y_NN) (1 + trim)            (y_held = (1 + y_NN)(1 + trim) - 1, the applied ratio)
+
+    chosen over an integral-of-error input to the network because it leaves the trained network as it is
+    (training and the Table 6.5 tests run with the trim off) and it is the production ECU's short-term fuel
+    trim. It is frozen on a lambda fault, ``loop_inhibited`` and ``coast`` (no error to act on), does not
+    integrate while the injector limit cuts the command (anti-windup), and ``track`` back-calculates it to the
+    applied command (the other controller's learned correction is kept at a take-over); what the bounded trim
+    cannot absorb is a multiplicative offset that decays with ``handover_tau_s`` (bumpless take-over).
     """
 
     name = "nn"
@@ -312,6 +327,9 @@ class NnController:
         self.prev: tuple | None = None
         self.y_held = 0.0         # the last valid network ratio [-] (applied during a lambda fault)
         self.offset = 0.0
+        self.trim = 0.0           # adaptive trim [-]
+        self._limited = False     # the last command was cut by the injector limit (no trim integration)
+        self._limited_high = False  # ... at its upper end
         self.tracking = False
         self.diagnostics = Diagnostics()
         self.last_fuel_kg_s = 0.0
@@ -321,10 +339,10 @@ class NnController:
 
     def features(self, sensors: SensorLike) -> tuple[np.ndarray, float, float]:
         """(Test 10 input vector, base fuel [kg/s], desired lambda) and advance the (n-1) history."""
-        x, ff, lam_d, _ = self._features(sensors)
+        x, ff, lam_d, _, _ = self._features(sensors)
         return x, ff, lam_d
 
-    def _features(self, sensors: SensorLike) -> tuple[np.ndarray, float, float, bool]:
+    def _features(self, sensors: SensorLike) -> tuple[np.ndarray, float, float, bool, float]:
         cs = clean_sensors(sensors, self.diagnostics)
         lam_d, air, ff = self.ff.evaluate(cs)
         lam = cs.lambda_sensor
@@ -335,27 +353,38 @@ class NnController:
         prev = self.prev if self.prev is not None else cur
         self.prev = cur
         x = np.array([lam_d, cur[0], prev[0], cur[1], prev[1], cur[2], prev[2], cur[3], prev[3]])
-        return x, ff, lam_d, hold
+        return x, ff, lam_d, hold, cs.lambda_sensor / lam_d - 1.0
 
     def _nn_ratio(self, x: np.ndarray) -> float:
         y = float(self.weights.predict(x)[0])
         return min(max(y, self.params.output_min), self.params.output_max)
 
-    def _ratio(self, x: np.ndarray, lambda_fault: bool) -> float:
-        """The closed-loop ratio: the network's, or during a lambda fault the last valid one (held)."""
+    def _combine(self, y_nn: float) -> float:
+        return y_nn if self.trim == 0.0 else (1.0 + y_nn) * (1.0 + self.trim) - 1.0
+
+    def _ratio(self, x: np.ndarray, lambda_fault: bool, e: float = 0.0, dt: float = 0.0) -> float:
+        """The closed-loop ratio: the network's times the trim (integrated with error ``e`` over ``dt``), or
+        during a lambda fault the last valid one (held, trim frozen)."""
         if not lambda_fault:
-            self.y_held = self._nn_ratio(x)
+            ki = self.params.trim_ki_per_s
+            if ki > 0.0 and dt > 0.0 and not (self._limited and (e > 0.0) == self._limited_high):
+                lim = self.params.trim_limit
+                self.trim = min(max(self.trim + ki * e * dt, -lim), lim)
+            self.y_held = self._combine(self._nn_ratio(x))
         return self.y_held
 
     def step(self, sensors: SensorLike, dt_s: float) -> float:
         dt = check_dt(dt_s)
-        x, ff, _, fault = self._features(sensors)
-        y = self._ratio(x, fault)
+        x, ff, _, fault, e = self._features(sensors)
+        y = self._ratio(x, fault, e, dt)
         if self.params.handover_tau_s > 0.0:
             self.offset *= math.exp(-dt / self.params.handover_tau_s)
         else:
             self.offset = 0.0
-        fuel = self.film.command(ff * (1.0 + y) * (1.0 + self.offset), dt, self.ff.limit)
+        want = ff * (1.0 + y) * (1.0 + self.offset)
+        fuel = self.film.command(want, dt, self.ff.limit)
+        if not self.film.enabled:   # injector limit: the trim must not wind up against it
+            self._limited, self._limited_high = fuel != want, fuel < want
         self.tracking = False
         self.last_fuel_kg_s = fuel
         return fuel
@@ -374,14 +403,22 @@ class NnController:
 
     def track(self, sensors: SensorLike, applied_fuel_kg_s: float, dt_s: float) -> None:
         dt = check_dt(dt_s)
-        x, ff, _, fault = self._features(sensors)
-        own = ff * (1.0 + self._ratio(x, fault))  # desired cylinder fuel
+        x, ff, _, fault, _ = self._features(sensors)
+        own = ff * (1.0 + self._ratio(x, fault))  # desired cylinder fuel (trim not integrated: not in charge)
         applied = float(applied_fuel_kg_s)
         if not math.isfinite(applied):
             self.diagnostics.note("applied_fuel_kg_s")
             applied = own
         f_cyl = self.film.implied_cylinder_fuel(applied, dt)
         self.film.observe(applied, dt)
+        if not fault and self.params.trim_ki_per_s > 0.0 and ff > 1e-9:
+            # back-calculate the trim to the applied command (bounded); the offset takes the rest
+            y_nn = self._nn_ratio(x)
+            lim = self.params.trim_limit
+            self.trim = min(max(f_cyl / (ff * (1.0 + y_nn)) - 1.0, -lim), lim) if 1.0 + y_nn > 1e-9 else self.trim
+            self.y_held = self._combine(y_nn)
+            own = ff * (1.0 + self.y_held)
+        self._limited = False
         # offset that makes the NN's command equal the applied one; it decays once this controller takes over
         self.offset = f_cyl / own - 1.0 if own > 1e-9 else 0.0
         self.offset = min(max(self.offset, -0.5), 0.5)

@@ -228,7 +228,8 @@ class EngineBatch:
 def _input_column_name(col: int) -> str:
     names = {L.U_THROTTLE: "throttle_deg", L.U_FUEL: "fuel_inj_kg_s", L.U_MODE: "load_mode",
              L.U_LOAD: "load_torque_nm", L.U_SPEED_SP: "speed_setpoint_rad_s", L.U_JEXTRA: "extra_inertia_kg_m2",
-             L.U_CLUTCH: "clutch_closed", L.U_SPARK: "spark_advance_deg", L.U_SPARK_MBT: "spark_mbt"}
+             L.U_CLUTCH: "clutch_closed", L.U_SPARK: "spark_advance_deg", L.U_SPARK_MBT: "spark_mbt",
+             L.U_INJ_CLOG: "injector_clog", L.U_AIR_LEAK: "air_leak_m2"}
     return names.get(col, "?")
 
 

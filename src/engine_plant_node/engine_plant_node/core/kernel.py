@@ -19,14 +19,14 @@ from .layout import (B_IAF, B_ISA, B_LAMBDA, B_TFP, B_TIDEAL, FLAG_CHOKED, FLAG_
                      O_MDOT_TH, O_OMEGA, O_PMAN, O_SPARK, O_TBRAKE, O_TFRIC, O_THROTTLE, O_TIME, O_TIND, O_TLOAD,
                      P_AFR_S, P_D_AF, P_D_FP, P_D_LAM, P_D_MBT, P_D_MIN_RPM,
                      P_D_SA, P_DYNO_TAU, P_FUEL_MAX, P_GOV_FLOW, P_GOV_KI, P_GOV_KP, P_GOV_ON, P_I_EFF, P_IAC_AREA,
-                     P_IDLE_AREA, P_IDLE_RPM, P_J_LIM, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_PR_CRIT,
-                     P_PROTECT_HYST, P_PROTECT_RPM, P_RESTART_RPM, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS,
-                     P_THETA_MAX, P_W_MAX, S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG,
+                     P_IDLE_AREA, P_IDLE_RPM, P_J_LIM, P_KAPPA, P_KAPPA_F, P_LAM_MAX, P_LAM_MIN, P_P_AMB, P_PR_CRIT,
+                     P_PR_LIN, P_PROTECT_HYST, P_PROTECT_RPM, P_R_AIR, P_RESTART_RPM, P_STALL_RPM, P_T_LIM, P_TAU_F, P_TAU_SENS,
+                     P_T_AMB, P_THETA_MAX, P_W_MAX, S_FILM, S_GOV, S_INT_CYL, S_INT_INJ, S_INT_PORT, S_INT_TH, S_LAMLAG,
                      S_OMEGA, S_PMAN, S_PROTECT, S_STALL, S_STEPS, S_TIME, S_WORK, U_CLUTCH, U_FUEL, U_JEXTRA, U_LOAD, U_MODE,
-                     U_SPARK, U_SPARK_MBT, U_SPEED_SP, U_THROTTLE)
+                     U_AIR_LEAK, U_INJ_CLOG, U_SPARK, U_SPARK_MBT, U_SPEED_SP, U_THROTTLE)
 from .manifold import RAD_S_TO_RPM, air_charge_kg, manifold_dpdt_pa_s, port_flow_kg_s
 from .special_ops import iac_feedforward, idle_governor, overspeed_latch, stall_latch
-from .throttle import throttle_effective_area_m2, throttle_flow_kg_s
+from .throttle import flow_function_reg, throttle_effective_area_m2, throttle_flow_kg_s
 from .torque import afr_influence, friction_torque_nm, ideal_torque_nm, mbt_deg, misfire_fuel_kg_s, spark_influence
 
 P_MAN_MIN_PA = 1000.0
@@ -37,6 +37,16 @@ SPARK_MAX_DEG = 60.0
 @njit(cache=True)
 def _clamp(x, lo, hi):
     return min(max(x, lo), hi)
+
+
+@njit(cache=True)
+def leak_flow_kg_s(area_m2, p_man_pa, P):
+    """Unmetered air through a leak of effective area C_d A from ambient into the manifold [kg/s]: the throttle's
+    isentropic orifice flow (Eqs 3.1-3.4) without the bypass; 0 for no leak (faults.py, air_leak)."""
+    if area_m2 <= 0.0:
+        return 0.0
+    pr = min(p_man_pa / P[P_P_AMB], 1.0)
+    return area_m2 * P[P_P_AMB] / math.sqrt(P[P_R_AIR] * P[P_T_AMB]) * flow_function_reg(pr, P[P_KAPPA], P[P_PR_LIN])
 
 
 @njit(cache=True)
@@ -83,11 +93,14 @@ def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
         if stalled < 0.5:
             iac = min(iac + iac_feedforward(plate_area, P[P_IDLE_AREA], P[P_IAC_AREA]), 1.0)
     mdot_inj = fuel_cmd
+    if U[U_INJ_CLOG] != 0.0:    # fault injection: a clogged injector delivers less than commanded
+        mdot_inj = fuel_cmd * (1.0 - _clamp(U[U_INJ_CLOG], 0.0, 1.0))
     if stalled > 0.5 or protect > 0.5:
         mdot_inj = 0.0
 
     # ---- air path: throttle (Eqs 3.1-3.9) -> manifold (3.13) -> port (3.14-3.16) ----
     mdot_th = throttle_flow_kg_s(plate_area, p_man, iac, P[P_GOV_FLOW], P)
+    mdot_leak = leak_flow_kg_s(U[U_AIR_LEAK], p_man, P)     # fault injection, downstream of the MAF
     mdot_port = port_flow_kg_s(p_man, omega, P)
     m_ac_kg = air_charge_kg(p_man, n_rpm, P)
     if p_man / P[P_P_AMB] <= P[P_PR_CRIT]:
@@ -126,7 +139,8 @@ def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
                                    a_dyno, P[P_W_MAX], dt_s)
 
     # ---- manifold pressure (Eq 3.13), explicit Euler ----
-    p_new = _clamp(p_man + dt_s * manifold_dpdt_pa_s(mdot_th, mdot_port, P), P_MAN_MIN_PA, P[P_P_AMB])
+    mdot_in = mdot_th if mdot_leak == 0.0 else mdot_th + mdot_leak
+    p_new = _clamp(p_man + dt_s * manifold_dpdt_pa_s(mdot_in, mdot_port, P), P_MAN_MIN_PA, P[P_P_AMB])
 
     # ---- exhaust lambda sensor, Eq 3.49: transport delay, first-order response, range (afr_hil_common model) ----
     lam_del = read_delayed(B, B_LAMBDA, head, sensor_transport_s(P[P_D_LAM], n_rpm, dmin) / dt_s)
@@ -136,7 +150,7 @@ def engine_step(X, B, head, U, P, dt_s, O, plate_area, a_film, a_sens, a_dyno):
         flags |= FLAG_SENSOR_SATURATED
 
     # ---- bookkeeping ----
-    X[S_INT_TH] += mdot_th * dt_s
+    X[S_INT_TH] += mdot_in * dt_s      # all air into the manifold (throttle + bypass + a leak)
     X[S_INT_PORT] += mdot_port * dt_s
     X[S_INT_INJ] += mdot_inj * dt_s
     X[S_INT_CYL] += mdot_cyl * dt_s

@@ -39,7 +39,10 @@ U_JEXTRA = 5       # reflected inertia (vehicle mode) [kg m^2]
 U_CLUTCH = 6       # 1 closed, 0 open (vehicle mode)
 U_SPARK = 7        # spark advance [deg BTDC] (used when U_SPARK_MBT == 0)
 U_SPARK_MBT = 8    # 1: spark at MBT
-N_INPUT = 9
+# fault injection (faults.py), appended so that no index above moves; 0 = no fault (bit-exact without)
+U_INJ_CLOG = 9     # injector clog: delivered fuel = (1 - clog) x command [-]
+U_AIR_LEAK = 10    # unmetered air leak into the manifold: effective orifice area C_d A [m^2]
+N_INPUT = 11
 
 # output vector
 O_OMEGA = 0

@@ -14,6 +14,10 @@ the orifice flow falls as the manifold fills). Eq 3.13 is then linear with the c
 and the mean port air over [d, d + h] = a0 + s (mean p - p0) in closed form (exact for a speed-density air that is
 affine in p, as Eq 3.16's ve*p = s_m p - y_m is). The observer state is corrected towards the measured MAP with a
 Luenberger gain (1 = the MAP sensor is trusted outright).
+
+Degraded modes (diagnosis.py): on a MAF fault ``predict`` gets ``maf_kg_s=None`` and assumes the manifold in
+balance (MAF = port air: speed density alone); on a MAP fault ``correct`` is skipped (``coast_pressure``) and the
+observer integrates Eq 3.13 from the MAF alone.
 """
 from __future__ import annotations
 
@@ -51,12 +55,20 @@ class ManifoldObserver:
             self.p_hat_pa = self.p_pred_pa + self.gain * (p_meas_pa - self.p_pred_pa)
         return self.p_hat_pa
 
-    def predict(self, speed_rpm: float, omega_rad_s: float, t_k: float, maf_kg_s: float, delay_s: float,
+    def coast_pressure(self, fallback_pa: float) -> float:
+        """MAP fault: the observer's own prediction is the pressure (no correction) [Pa]."""
+        self.p_hat_pa = self.p_pred_pa if self.p_pred_pa is not None else (
+            self.p_hat_pa if self.p_hat_pa is not None else fallback_pa)
+        return self.p_hat_pa
+
+    def predict(self, speed_rpm: float, omega_rad_s: float, t_k: float, maf_kg_s: float | None, delay_s: float,
                 window_s: float, dt_s: float) -> tuple[float, float]:
         """(mean port air over [delay, delay + window] [kg/s], port air now [kg/s]); advances the observer's
         prediction to t + dt_s. Call ``correct`` first."""
         p0 = self.p_hat_pa
         a0 = self.port_air_kg_s(speed_rpm, omega_rad_s, p0, t_k)
+        if maf_kg_s is None:        # MAF fault: the manifold assumed in balance
+            maf_kg_s = a0
         s = (self.port_air_kg_s(speed_rpm, omega_rad_s, p0 + DP_PA, t_k) - a0) / DP_PA   # da/dp [kg/(s Pa)]
         c_fill = self.cal.gas_constant_j_kg_k * t_k / self.cal.manifold_volume_m3        # R T / V [Pa/kg]
         m_slope = maf_kg_s * relative_slope_per_pa(p0, self.p_amb_pa) if self.p_amb_pa > 0.0 else 0.0

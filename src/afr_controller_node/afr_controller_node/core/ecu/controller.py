@@ -20,6 +20,11 @@ and during ``coast`` (the base functions cut the fuel: the film estimate empties
 resume re-wets it). ``track`` follows another controller's command (film and sensor model advance with it, the
 trims keep learning); at take-over the ratio applied / own cylinder fuel is kept as an offset that decays with
 ``handover_tau_s`` (bumpless). Long-term trims survive ``reset`` (they are the ECU's non-volatile memory).
+
+Degraded modes (set by the diagnosis through the ECU base functions): ``air_mode`` "map_only" (MAF fault: speed
+density alone), "maf_only" (MAP fault: the observer runs on the MAF, its pressure replaces the MAP everywhere);
+``restore_trims(time_s)`` puts back the trims of a snapshot taken before ``time_s`` (the trims learnt from a
+faulty lambda reading before the fault was confirmed are discarded; snapshots every ``SNAPSHOT_S``).
 """
 from __future__ import annotations
 
@@ -36,6 +41,8 @@ from .params import EcuParams
 from .trims import LongTermTrims
 
 RPM_PER_RAD_S = 30.0 / math.pi
+SNAPSHOT_S = 0.25     # trim snapshot period [s] (restore_trims)
+SNAPSHOTS_KEPT = 24   # 6 s of history
 SAT_MARGIN = 1e-6      # a reading this close to the sensor's range ends is saturated
 FUEL_EPS_KG_S = 1e-9
 
@@ -55,6 +62,7 @@ class EcuController:
         self.film = FilmInverse()
         self.lt = LongTermTrims(self.params.lt_speed_axis_rpm, self.params.lt_map_axis_pa, self.params.lt_limit)
         self.loop_inhibited = False
+        self.air_mode = "normal"
         self._model: LambdaModel | None = None
         if self.params.trims_path:
             from pathlib import Path
@@ -74,6 +82,22 @@ class EcuController:
         self.diagnostics = Diagnostics()
         self.info = StepInfo()
         self.loop_inhibited = False
+        self.air_mode = "normal"
+        self._snapshots: list = []      # (time_s, c_st, long-term cells)
+
+    def _snapshot(self, time_s: float) -> None:
+        if not self._snapshots or time_s - self._snapshots[-1][0] >= SNAPSHOT_S - 1e-9:
+            self._snapshots.append((time_s, self.c_st, [list(r) for r in self.lt.cells]))
+            del self._snapshots[:-SNAPSHOTS_KEPT]
+
+    def restore_trims(self, time_s: float) -> bool:
+        """Short- and long-term trims of the newest snapshot taken at or before ``time_s``; False if none."""
+        older = [s for s in self._snapshots if s[0] <= time_s]
+        if not older:
+            return False
+        _, self.c_st, cells = older[-1]
+        self.lt.cells = [list(r) for r in cells]
+        return True
 
     def save_trims(self, path=None):
         """Write the long-term trims (default: ``params.trims_path``)."""
@@ -114,6 +138,10 @@ class EcuController:
         cs = clean_sensors(sensors, self.diagnostics)
         omega, p_meas, t_k = cs.omega_rad_s, cs.p_man_pa, cs.t_man_k
         n_rpm = omega * RPM_PER_RAD_S
+        if self.air_mode == "maf_only":     # MAP fault: the observer's MAF-driven pressure stands in for it
+            p_meas = self.observer.coast_pressure(p_meas)
+        else:
+            self._snapshot(cs.time_s)
         afr_s = self.cal.afr_stoich
         lam_d = self.selector.desired_lambda(cs)
         model = self._lambda_model(dt)
@@ -133,8 +161,10 @@ class EcuController:
         c = min(max(c_lt + self.c_st, -p.total_limit), p.total_limit)
 
         # 1. air for the coming step
-        self.observer.correct(p_meas)
-        a_pred, _ = self.observer.predict(n_rpm, omega, t_k, cs.maf_kg_s, p.injection_delay_s, p.air_window_s, dt)
+        if self.air_mode != "maf_only":
+            self.observer.correct(p_meas)
+        maf = None if self.air_mode == "map_only" else cs.maf_kg_s
+        a_pred, _ = self.observer.predict(n_rpm, omega, t_k, maf, p.injection_delay_s, p.air_window_s, dt)
         # 2./3. cylinder fuel wanted and the film inverse
         f_own = a_pred * (1.0 + c) / (lam_d * afr_s)
         self.film.set_point(self.cal.film_fraction(n_rpm, p_meas), self.cal.film_tau_s(n_rpm, p_meas), dt)
