@@ -27,7 +27,7 @@ def make_run(path, amp, with_catalyst, steps=400, flag_steps=()):
             t = k * 0.01
             afr = 14.7 + (amp * math.exp(-(t - T_STEP) / TAU) if t >= T_STEP - 1e-9 else 0.0)
             thr = 10.0 if t < T_STEP - 1e-9 else 20.0
-            flags = 2 if k in flag_steps else 0
+            flags = (2 | 256) if k in flag_steps else 0   # overrun cut: zero fuel command, the charge does not burn
             w.write("/engine/state", engine_state(k, afr=afr, throttle_deg=thr, flags=flags), T0_NS + k * DT_NS)
             w.write("/plant/injector_cmd", injector(k, 1.0 + 0.001 * k), T0_NS + k * DT_NS + 1)
             if with_catalyst:
@@ -98,3 +98,30 @@ def test_one_pass_loader_dedupes_steps_and_the_cache_gives_the_same_run(tmp_path
         for g in ("state", "injector", "catalyst", "vehicle"):
             a, b = getattr(run, g), getattr(other, g)
             assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), g
+
+
+def test_a_zero_fuel_command_on_a_burning_charge_counts_but_an_overrun_cut_does_not(tmp_path):
+    """FLAG_FUEL_CUT only says the fuel command was 0. At a tip-out the ecu's film inverse closes the injector
+    while the wall film still feeds a burnable charge: that is combustion and must count (else the worst part of
+    its transient would be hidden); a cut whose charge misfires (FLAG_MISFIRE) or is leaner than the flammability
+    limit is not a combustion AFR. Success: only the second kind is excluded."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    n = 50
+    flags = np.zeros(n, dtype=np.int64)
+    flags[10:15] = 2            # zero command, charge burns (lambda 0.9)
+    flags[30:35] = 2 | 256      # overrun cut, misfire
+    flags[40:42] = 2            # zero command, charge beyond the lean limit (film dry)
+    lam = np.full(n, 1.0)
+    lam[10:15], lam[40:42] = 0.9, 5.0
+    st = {"time_s": np.arange(n) * 0.01, "flags": flags, "lambda_cylinder": lam, "afr_cylinder": lam * 14.7,
+          "step": np.arange(n), "throttle_deg": np.full(n, 10.0)}
+    run = SimpleNamespace(name="r", state=st, catalyst=None, catalyst_source=None, stoich_afr=14.7)
+    try:
+        m = RP.run_metrics(run, 14.7, "cylinder", None, None, None, False)
+    except AttributeError as exc:   # the fake run lacks a field run_metrics reads: name it
+        pytest.fail(f"fake run incomplete: {exc}")
+    assert "7 sample(s) excluded" in " ".join(m.notes)
+    assert m.down_peak_afr == pytest.approx(0.9 * 14.7)

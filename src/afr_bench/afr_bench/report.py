@@ -31,7 +31,7 @@ from .bag.typestore import decode
 
 STATE_FIELDS = ("step", "time_s", "engine_speed_rpm", "manifold_pressure_kpa", "throttle_deg", "injected_fuel_g_s",
                 "fuel_command_g_s", "lambda_cylinder", "afr_cylinder", "lambda_sensor", "flags")
-FLAG_FUEL_CUT, FLAG_STALL = 2, 8
+FLAG_FUEL_CUT, FLAG_STALL, FLAG_MISFIRE = 2, 8, 256
 
 
 @dataclass
@@ -149,13 +149,25 @@ def detect_disturbance(run: RunData, min_step_deg: float = 2.0) -> float | None:
     return float(t[i + 1]) if d[i] >= min_step_deg else None
 
 
+def _lambda_burn_max() -> float:
+    """The plant's lean flammability limit [-] (a zero-fuel step leaner than this is no combustion)."""
+    from engine_plant_node.core import load_engine_params
+    return float(load_engine_params().torque.lambda_burn_max)
+
+
 def run_metrics(run: RunData, target_afr: float, afr_source: str, t_disturbance_s, t_start_s, t_end_s,
                 include_fuel_cut: bool, pulse_edges_s: tuple = ()) -> M.RunMetrics:
     t = run.state["time_s"].astype(float)
     afr = afr_signal(run, afr_source)
     valid = np.isfinite(afr)
     if not include_fuel_cut:
-        valid &= (run.state["flags"].astype(np.int64) & (FLAG_FUEL_CUT | FLAG_STALL)) == 0
+        flags = run.state["flags"].astype(np.int64)
+        # not a combustion AFR: a stalled engine, or a zero fuel command whose charge does not burn (an overrun cut
+        # once the film has dried). A zero command at a tip-out while the wall film still feeds a burnable charge
+        # (the ecu's film inverse closes the injector there) is combustion and counts.
+        lam = run.state["lambda_cylinder"].astype(float)
+        no_burn = ((flags & FLAG_FUEL_CUT) != 0) & (((flags & FLAG_MISFIRE) != 0) | ~(lam <= _lambda_burn_max()))
+        valid &= ((flags & FLAG_STALL) == 0) & ~no_burn
     eff = efficiencies(run, afr)
     kw = {}
     if eff is not None:
