@@ -129,7 +129,8 @@ def test_a_stray_injector_publisher_changes_nothing_and_is_reported(rclpy_ctx, l
         assert {f: got[f] for f in exp} == exp, k
     assert all(r["fuel_source"] == "pid" for r in rows[1:])
     assert not any(r["flags"] & L.FLAG_WATCHDOG for r in rows[1:])
-    assert "ignored" in log and "from /stray_injector: the injector is granted to /pid_ctrl" in log
+    # warned about (rate-limited: once per 2 s, so the first may come before the controller's claim)
+    assert "ignored" in log and "injector command(s) from /stray_injector: the injector is granted to" in log
     summary = [x for x in log.splitlines() if "stray injector commands ignored:" in x][-1]
     n = int(summary.rsplit("/stray_injector ", 1)[1].split()[0])
     assert n >= STEPS, summary                           # two wrong commands a step, none applied
@@ -161,11 +162,15 @@ def test_live_switch_hands_the_grant_over_in_one_step(rclpy_ctx, launch, node_cm
         lis.close()
     assert cli_out["rc"] == 0, cli_out["text"]
     ch = lis.changes()
-    assert len(ch) == 3, ch
-    (a, a0, _, r0), (none, s_rel, prev, r1), (b, s, prev_b, r2) = ch
+    # claim by pid, [release by pid,] claim by b: the release and the claim are published back to back for the
+    # same step, and a late-joined latched reader may see only the second (it still names the previous owner)
+    assert len(ch) in (2, 3), ch
+    (a, a0, _, r0), (b, s, prev_b, r2) = ch[0], ch[-1]
     assert (a, a0, r0) == ("/pid_ctrl", 0, 0)
-    assert (none, prev, r1) == ("", "/pid_ctrl", 1)                 # REASON_RELEASE
-    assert (b, prev_b, r2) == ("/b_ctrl", "/pid_ctrl", 0) and s == s_rel   # claimed for the very next step
+    if len(ch) == 3:
+        none, s_rel, prev, r1 = ch[1]
+        assert (none, prev, r1) == ("", "/pid_ctrl", 1) and s == s_rel   # REASON_RELEASE, claimed the very next step
+    assert (b, prev_b, r2) == ("/b_ctrl", "/pid_ctrl", 0)
     assert s < steps - 100, f"switch too late in the run (step {s})"
     if "plant: injector granted" in cli_out["text"]:   # best effort: the CLI's discovery of the plant may lag
         assert f"plant: injector granted to /b_ctrl from step {s}" in cli_out["text"]
