@@ -161,6 +161,25 @@ def test_switch_now_hands_over_from_the_next_step_and_is_bumpless(net):
     assert [s for s, _ in net.ctrl("/a").tracked] == list(range(10, 20))
 
 
+def test_a_release_status_before_the_released_command_and_the_arming(net):
+    """Seen in the demo (ecu -> NN, two hand-overs in one run): A answers its last step k and releases; B gets the
+    sensors of k and A's status {inactive, last_step: k} before A's command for k (another topic) and before the
+    arming request. Success: B activates without answering k (the status says A answered it), from k + 1 on;
+    every step has exactly one command (before the fix B answered k too)."""
+    net.step(6)
+    net.switch("/a", "/b", at_step=7)                       # A still answers 6, then releases
+    k = net.publish_sensors()                               # step 6
+    net.deliver("/a", "sensors")                            # A answers 6 and releases (status last_step 6)
+    assert not net.m["/a"].active and net.m["/a"].status().last_step == k
+    net.deliver("/b", "sensors")                            # B buffers step 6
+    net.deliver("/b", "status")                             # A's release status overtakes its command ...
+    net.deliver("/b", "switch")                             # ... and the arming request arrives
+    assert net.m["/b"].active and net.cmds[k] == ["/a"]
+    net.flush()
+    net.step(2)
+    assert one_source_per_step(net, range(9)) == ["/a"] * 7 + ["/b"] * 2
+
+
 def test_switch_at_a_future_step_and_sensors_before_the_confirmation(net):
     net.step(5)
     net.switch("/a", "/b", at_step=8)

@@ -170,8 +170,11 @@ class HandoverMachine:
             return []
         self.peers[st.node_name] = st
         self.peer_seen[st.node_name] = self.clock()
-        if not self.active and self.armed_from == st.node_name and not st.active:
+        if not st.active:
+            # a released node's last step was answered by it, even if its command (another topic) has not arrived
+            # yet: never answer it again (the release status may overtake both the command and the arming)
             self.others_last_step = max(self.others_last_step, int(st.last_step))
+        if not self.active and self.armed_from == st.node_name and not st.active:
             return self._maybe_take_over()
         return []
 
