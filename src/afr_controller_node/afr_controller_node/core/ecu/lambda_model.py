@@ -4,7 +4,7 @@ Smith-predictor idea in multiplicative form. Each step the ECU stores its *uncor
 just burnt, lambda_m[j] = a_post[j] / (f_model[j] AFR_s): air from the observed MAP at both ends of the step, and
 the cylinder fuel its film model gives for the command actually applied. The model sensor is that history read at
 the speed-dependent dead time T_d = transport_deg / (6 N) (fractional, interpolated) through the first-order lag
-tau_s -- the calibration's delay model, the same structure as the thesis's Eq 3.49 sensor.
+tau_s -- the calibration's numbers in the bench's one sensor model (afr_hil_common.lambda_sensor_model, Eq 3.49).
 
 If the true air is (1 + e) a_post and the true cylinder fuel f_model / (1 + d), the sensor reads
 (1 + e)(1 + d) x the model sensor: the ratio measured / model estimates the fuel-path error with no dead time
@@ -15,20 +15,23 @@ from __future__ import annotations
 
 import math
 
+from afr_hil_common.lambda_sensor_model import DELAY_MIN_SPEED_RPM, lag_decay, lag_step, transport_delay_s
+
 LAMBDA_CAP = 10.0   # model lambda with no fuel (fuel cut): a finite "very lean"
 
 
 class LambdaModel:
     """Ring buffer of model lambda per control step + delayed first-order model sensor."""
 
-    def __init__(self, transport_deg: float, tau_s: float, dt_s: float, min_speed_rpm: float = 300.0,
+    def __init__(self, transport_deg: float, tau_s: float, dt_s: float, min_speed_rpm: float = DELAY_MIN_SPEED_RPM,
                  max_delay_s: float = 0.5):
         self.transport_deg = float(transport_deg)
         self.tau_s = float(tau_s)
         self.dt_s = float(dt_s)
         self.min_speed_rpm = float(min_speed_rpm)
-        self.n = int(math.ceil(max(max_delay_s, transport_deg / (6.0 * min_speed_rpm)) / dt_s)) + 3
-        self.decay = math.exp(-dt_s / tau_s) if tau_s > 0.0 else 0.0
+        longest_s = transport_delay_s(self.transport_deg, self.min_speed_rpm, self.min_speed_rpm)
+        self.n = int(math.ceil(max(max_delay_s, longest_s) / dt_s)) + 3
+        self.decay = lag_decay(self.dt_s, self.tau_s)
         self.reset()
 
     def reset(self) -> None:
@@ -46,7 +49,7 @@ class LambdaModel:
 
     def delay_steps(self, speed_rpm: float) -> float:
         """Eq 3.49 dead time in control steps at ``speed_rpm``."""
-        return self.transport_deg / (6.0 * max(speed_rpm, self.min_speed_rpm)) / self.dt_s
+        return transport_delay_s(self.transport_deg, speed_rpm, self.min_speed_rpm) / self.dt_s
 
     def push(self, lam_model: float, speed_rpm: float) -> float:
         """Store the model lambda of the step that just ended and advance the model sensor; returns it.
@@ -63,7 +66,7 @@ class LambdaModel:
         i0 = (self.head - i) % self.n
         i1 = (i0 - 1) % self.n
         self.delayed = (1.0 - f) * self.buf[i0] + f * self.buf[i1]
-        self.sensor = self.sensor * self.decay + self.delayed * (1.0 - self.decay)
+        self.sensor = lag_step(self.sensor, self.delayed, self.decay)
         return self.sensor
 
     def mean_delay_s(self, speed_rpm: float) -> float:
