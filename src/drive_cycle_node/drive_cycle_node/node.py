@@ -18,7 +18,12 @@ Parameters
 
 Lockstep: each ``/engine/state`` with step k is answered by ``/plant/throttle_cmd`` and ``/plant/load_cmd``
 with step = k (a repeated step gets the same answer again, the profile is not advanced twice), plus
-``/vehicle/state``. Realtime: a wall-clock timer publishes at ``rate_hz`` using the latest engine state.
+``/vehicle/state``. Realtime: each new ``/engine/state`` step k is answered once, as it arrives, with step = k
+(the plant applies it at its next tick; a repeated or older step is not answered), and the profile advances one
+period per answer. Before the first state, and when no state came for 0.5 s (``PLANT_SILENCE_S``: no plant, or
+it stopped), a wall-clock timer at ``rate_hz`` publishes instead, with the newest state's step (or its own count).
+Why not the timer alone: two free-running 100 Hz clocks answer some plant steps twice and others never (the
+60-min soak: 12 % of the steps missing, 13 % repeated), so a step often ran on the previous command.
 At the end of the scenario a final VehicleState with cycle_finished = true is published, a summary is
 logged and the process exits 0.
 """
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import rclpy
 import rclpy.executors
@@ -42,6 +48,7 @@ from .core.journal import CannotResume, InputJournal, JournalRecord, outputs_fro
 from .core.scenarios import make_scenario
 
 RPM_TO_RAD_S = math.pi / 30.0
+PLANT_SILENCE_S = 0.5    # real time: no state for this long -> the wall-clock timer publishes again
 EXIT_CANNOT_RESUME = 4   # started mid-run (plant step > 0) and the journal cannot rebuild the state
 _MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
 
@@ -92,8 +99,10 @@ class DriveCycleNode(Node):
         self.last_cmd: InputCommand | None = None
         self.k_rt = 0
         self.done = False
+        self.state_t: float | None = None   # monotonic time of the newest state (real time)
         if self.mode == "realtime":
             self.timer = self.create_timer(self.dt_s, self._on_timer)
+            self.create_timer(0.1, self._on_silence_check)
         self.get_logger().info(f"scenario {self.scenario!r} ({type(self.profile).__name__}, "
                                f"{self.profile.duration_s:g} s), mode {self.mode}, {rate:g} Hz")
 
@@ -178,8 +187,10 @@ class DriveCycleNode(Node):
 
     def _on_state(self, msg: EngineState) -> None:
         self.latest = msg
-        if self.mode != "lockstep" or self.done:
+        if self.done:
             return
+        if self.mode == "realtime":
+            return self._on_state_realtime(msg)
         k = int(msg.step)
         if self.last_step is None and not self._resume(k):
             return
@@ -197,6 +208,25 @@ class DriveCycleNode(Node):
             self.journal.append(JournalRecord(k, float(msg.time_s), float(msg.engine_speed_rpm),
                                               float(msg.brake_torque_nm), int(msg.flags)))
         self._answer(k, float(msg.time_s), msg)
+
+    def _on_state_realtime(self, msg: EngineState) -> None:
+        self.state_t = time.monotonic()
+        if not self.timer.is_canceled():
+            self.timer.cancel()            # the plant's steps clock the node from now on
+        k = int(msg.step)
+        if self.last_step is not None and k <= self.last_step:
+            return                         # answered already (a re-sent or late state)
+        self.last_step = k
+        self._answer(k, self.k_rt * self.dt_s, msg)
+        self.k_rt += 1
+
+    def _on_silence_check(self) -> None:
+        """Real time: back to the wall clock when the plant went quiet (stopped, killed, not yet restarted)."""
+        if (not self.done and self.state_t is not None and self.timer.is_canceled()
+                and time.monotonic() - self.state_t > PLANT_SILENCE_S):
+            self.get_logger().warning(f"no /engine/state for {PLANT_SILENCE_S:g} s: publishing from the wall "
+                                      f"clock at {1.0 / self.dt_s:g} Hz until the plant's steps come back")
+            self.timer.reset()
 
     def _on_timer(self) -> None:
         if self.done:
