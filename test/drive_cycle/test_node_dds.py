@@ -155,8 +155,8 @@ def test_ece15_with_real_plant_and_stoich_injector(ros_domain_id, ros_env, launc
 
 
 def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_cmd):
-    """Realtime: without any plant the node publishes from the wall clock at rate_hz (50 Hz here) for the
-    scenario's duration, ends with cycle_finished and exits 0. The scenario lasts 6 s, not 3: the observer is
+    """Realtime: without any plant (``plant_wait_s`` 0: do not wait for one) the node publishes from the wall clock
+    at rate_hz (50 Hz here) for the scenario's duration, ends with cycle_finished and exits 0. The scenario lasts 6 s, not 3: the observer is
     matched only when discovery is done, which took 3 s in 3 of 10 runs here on 2026-12-25 (old and new node)."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
@@ -169,7 +169,8 @@ def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_c
     try:
         # give the observer time to be discovered before the 1 s scenario starts
         proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "mode:=realtime",
-                               "-p", "rate_hz:=50.0", "-p", "scenario:=constant:throttle=12,rpm=1500,duration=6"),
+                               "-p", "rate_hz:=50.0", "-p", "plant_wait_s:=0.0",
+                               "-p", "scenario:=constant:throttle=12,rpm=1500,duration=6"),
                       name="drive_cycle_node")
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not any(v.cycle_finished for v in veh):
@@ -182,12 +183,13 @@ def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_c
         rclpy.shutdown(context=ctx)
 
 
-def test_realtime_mode_answers_each_plant_step_once_then_falls_back_to_its_clock(ros_domain_id, launch, node_cmd):
-    """Realtime with a plant: every new /engine/state step is answered exactly once, with its step number and in
-    order, however the plant's states are timed (bursts, 25-ms gaps, a state sent twice, an older one late); the
-    node's own 100 Hz clock is silent meanwhile. When the plant goes quiet for more than 0.5 s the wall clock
-    publishes again (the newest state's step). Before the fix the node's timer answered on its own clock: the
-    25-ms gaps gave repeated steps and the bursts missing ones."""
+def test_realtime_mode_is_clocked_by_the_plant_then_falls_back_to_its_own_clock(ros_domain_id, launch, node_cmd):
+    """Realtime with a plant: nothing is published before the plant's first state (the profile waits for it);
+    then every new /engine/state step is answered exactly once, with its step number and in order, however the
+    states are timed (bursts, 25-ms gaps, a state sent twice, an older one late). When the plant goes quiet for
+    more than 0.5 s the wall clock publishes again (the newest state's step); a plant that restarts at step 0 is
+    answered afresh, each step once. Before the fix the node's own 100 Hz timer answered: the 25-ms gaps gave
+    repeated steps, the bursts missing ones, and it published (and ran the profile) before the plant."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     node = rclpy.create_node("rt_plant", context=ctx)
@@ -209,12 +211,15 @@ def test_realtime_mode_answers_each_plant_step_once_then_falls_back_to_its_clock
 
     try:
         proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "mode:=realtime",
-                               "-p", "scenario:=constant:throttle=12,rpm=1500,duration=120"), name="drive_cycle_node")
+                               "-p", "plant_wait_s:=60.0", "-p", "scenario:=constant:throttle=12,rpm=1500,duration=120"),
+                      name="drive_cycle_node")
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not (len(thr) > 100 and pub.get_subscription_count() >= 1):
-            ex.spin_once(timeout_sec=0.05)      # no plant yet: the node's clock publishes (steps 0, 1, ...)
-        assert len(thr) > 100 and pub.get_subscription_count() >= 1, "the node never published / never matched"
-        n0 = len(thr)
+        while time.monotonic() < deadline and not (pub.get_subscription_count() >= 1
+                                                   and node.count_publishers("/plant/throttle_cmd") >= 1):
+            ex.spin_once(timeout_sec=0.05)
+        assert pub.get_subscription_count() >= 1, "the node's state reader never matched"
+        spin_for(1.0)
+        assert thr == [], f"published before the plant's first state: {[m.step for m in thr[:10]]}"
         gaps = (0.002, 0.025, 0.010, 0.0)
         for k in range(200):
             pub.publish(state(k))
@@ -224,9 +229,7 @@ def test_realtime_mode_answers_each_plant_step_once_then_falls_back_to_its_clock
                 pub.publish(state(120))         # an older state, late
             spin_for(gaps[k % len(gaps)])
         spin_for(0.3)                           # under the 0.5 s silence limit
-        after = [m.step for m in thr[n0:]]
-        assert 0 in after, f"state 0 never answered: {after[:20]}"
-        answers = after[after.index(0):]        # before it: the clock's own count (> 100 here)
+        answers = [m.step for m in thr]
         assert answers == list(range(200)), (
             f"{len(answers)} answers; repeated {sorted({s for s in answers if answers.count(s) > 1})[:10]}, "
             f"missing {sorted(set(range(200)) - set(answers))[:10]}")
@@ -234,6 +237,14 @@ def test_realtime_mode_answers_each_plant_step_once_then_falls_back_to_its_clock
         spin_for(1.2)                           # the plant is quiet: the clock takes over after 0.5 s
         fallback = [m.step for m in thr[n1:]]
         assert len(fallback) >= 30 and set(fallback) == {199}, fallback[:10]
+        n2 = len(thr)
+        for k in range(10):                     # a restarted plant
+            pub.publish(state(k))
+            spin_for(0.01)
+        spin_for(0.3)
+        after = [m.step for m in thr[n2:]]
+        tail = after[max(i for i, s in enumerate(after) if s == 199) + 1:] if 199 in after else after
+        assert tail == list(range(10)), after
         assert proc.poll() is None
     finally:
         node.destroy_node()

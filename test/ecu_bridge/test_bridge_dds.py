@@ -91,7 +91,7 @@ def _grants(bag):
 def test_back_to_back_loop_live_swap_and_cut_link(tmp_path, ros_env):
     def edit(n):
         n["engine_plant"]["parameters"]["duration_s"] = 21.0
-        n["swap"]["cmd"][n["swap"]["cmd"].index("--at-step") + 1] = "800"
+        n["swap"]["cmd"][n["swap"]["cmd"].index("--at-step") + 1] = "300"
         for b in ("hil_bridge", "ecu_bridge"):
             n[b]["parameters"]["can_log"] = ""
     sc = _scenario(tmp_path, "can_loop_ece15.yaml", edit)
@@ -104,14 +104,16 @@ def test_back_to_back_loop_live_swap_and_cut_link(tmp_path, ros_env):
     while not pid_file.exists() and time.monotonic() < deadline:
         time.sleep(0.05)
     link_pid = int(pid_file.read_text())
-    # cut at ~12 s of engine time, 4 s after the swap at step 800 (a fixed 16 s from the link's start once cut at
-    # the swap itself: the plant came up 8 s late in a fresh clone and the release, not the cut, took the grant)
+    # cut ~2.5 s after the swap at step 300 and restore 3 s later: all of it in ECE-15's first idle (0-11 s), as
+    # the input node is clocked by the plant's steps. Cut at ~12 s, the cut began on the first tip-in, whose lean
+    # excursion (lambda 1.30-1.34 in the steps before the watchdog took over, measured) is not the bridge's. Not
+    # at the swap itself: the release, not the cut, would take the grant.
     swap_log = run / "swap.log"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (swap_log.is_file() and "switched" in swap_log.read_text()):
         time.sleep(0.1)
-    assert "switched" in swap_log.read_text(), "the swap at step 800 did not happen"
-    time.sleep(4.0)
+    assert "switched" in swap_log.read_text(), "the swap at step 300 did not happen"
+    time.sleep(2.5)
     os.kill(link_pid, signal.SIGUSR1)
     time.sleep(3.0)
     os.kill(link_pid, signal.SIGUSR2)
@@ -130,8 +132,7 @@ def test_back_to_back_loop_live_swap_and_cut_link(tmp_path, ros_env):
     last_before = int(steps[i])
     # lambda over the cut and 1 s after the restore, or up to the driver's next throttle move if that comes sooner
     # (at least 0.2 s): the controllers' own tip-in/out excursions on ECE-15 -- PID down to 0.66 at the 6-8 s gear
-    # change, fuzzy 0.73 at the 23-s tip-out, with or without the bridges -- are not the bridge's; the input node's
-    # cycle clock is not tied to the plant's step, so where the cut lands in the cycle varies from run to run
+    # change, fuzzy 0.73 at the 23-s tip-out, with or without the bridges -- are not the bridge's
     restore = last_before + int(gaps[i])
     th = topic_arrays(run / "bag", "/plant/throttle_cmd", ["step", "throttle_deg"])
     after = th["step"] >= restore

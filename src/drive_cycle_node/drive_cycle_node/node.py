@@ -8,7 +8,8 @@ Parameters
 - ``vehicle_yaml`` (string, default "" = packaged config/vehicle.yaml); ``gear_strategy`` (string, "" = the
   cycle's default: regulation / nedc / ftp75 / japan_10_15mode / default).
 - ``mode`` ("lockstep" | "realtime"); ``rate_hz`` (double, 100): control rate (lockstep: must match the
-  plant's control period); ``exit_on_finish`` (bool, true).
+  plant's control period); ``exit_on_finish`` (bool, true); ``plant_wait_s`` (double, 10; real time: how long
+  to wait for the plant's first state before running on the node's own clock).
 - ``journal`` (string, default "" = none; lockstep only): a file, one per run, where each answered step's
   inputs are appended before the answer goes out (core/journal.py). A node whose first state is step 0 starts
   the journal afresh; a node that starts while the plant is at step k > 0 (it was killed and restarted,
@@ -19,11 +20,14 @@ Parameters
 Lockstep: each ``/engine/state`` with step k is answered by ``/plant/throttle_cmd`` and ``/plant/load_cmd``
 with step = k (a repeated step gets the same answer again, the profile is not advanced twice), plus
 ``/vehicle/state``. Realtime: each new ``/engine/state`` step k is answered once, as it arrives, with step = k
-(the plant applies it at its next tick; a repeated or older step is not answered), and the profile advances one
-period per answer. Before the first state, and when no state came for 0.5 s (``PLANT_SILENCE_S``: no plant, or
-it stopped), a wall-clock timer at ``rate_hz`` publishes instead, with the newest state's step (or its own count).
+(the plant applies it at its next tick; a repeated or older step is not answered; a jump back of more than 1 s
+is a restarted plant, answered afresh), and the profile advances one period per answer. Before the first state
+the node publishes nothing for ``plant_wait_s``, then, if no plant came, runs on a wall-clock timer at
+``rate_hz`` (its own step count); when the states stop for 0.5 s (``PLANT_SILENCE_S``: the plant ended or died)
+the timer publishes again, with the newest state's step, until the states come back or the scenario ends.
 Why not the timer alone: two free-running 100 Hz clocks answer some plant steps twice and others never (the
-60-min soak: 12 % of the steps missing, 13 % repeated), so a step often ran on the previous command.
+60-min soak: 12 % of the steps missing, 13 % repeated), so a step often ran on the previous command, and the
+profile ran ahead of the plant by the time the plant took to start.
 At the end of the scenario a final VehicleState with cycle_finished = true is published, a summary is
 logged and the process exits 0.
 """
@@ -49,6 +53,7 @@ from .core.scenarios import make_scenario
 
 RPM_TO_RAD_S = math.pi / 30.0
 PLANT_SILENCE_S = 0.5    # real time: no state for this long -> the wall-clock timer publishes again
+RESTART_BACK_STEPS = 100  # real time: a state this many steps before the last answered one = a restarted plant
 EXIT_CANNOT_RESUME = 4   # started mid-run (plant step > 0) and the journal cannot rebuild the state
 _MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
 
@@ -63,6 +68,7 @@ class DriveCycleNode(Node):
         self.declare_parameter("rate_hz", 100.0)
         self.declare_parameter("exit_on_finish", True)
         self.declare_parameter("journal", "")
+        self.declare_parameter("plant_wait_s", 10.0)
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.mode = str(gp("mode"))
         if self.mode not in ("lockstep", "realtime"):
@@ -100,9 +106,15 @@ class DriveCycleNode(Node):
         self.k_rt = 0
         self.done = False
         self.state_t: float | None = None   # monotonic time of the newest state (real time)
+        self.plant_wait_s = float(gp("plant_wait_s"))
+        if not (math.isfinite(self.plant_wait_s) and self.plant_wait_s >= 0.0):
+            raise ValueError(f"plant_wait_s: must be finite and >= 0, got {self.plant_wait_s}")
+        self.t_start = time.monotonic()
+        self.free_running = False   # real time: the wall clock, not the plant, clocks the node
         if self.mode == "realtime":
             self.timer = self.create_timer(self.dt_s, self._on_timer)
-            self.create_timer(0.1, self._on_silence_check)
+            self.timer.cancel()                 # runs only while the node is free-running
+            self.create_timer(0.05, self._on_silence_check)
         self.get_logger().info(f"scenario {self.scenario!r} ({type(self.profile).__name__}, "
                                f"{self.profile.duration_s:g} s), mode {self.mode}, {rate:g} Hz")
 
@@ -211,9 +223,15 @@ class DriveCycleNode(Node):
 
     def _on_state_realtime(self, msg: EngineState) -> None:
         self.state_t = time.monotonic()
-        if not self.timer.is_canceled():
-            self.timer.cancel()            # the plant's steps clock the node from now on
         k = int(msg.step)
+        if self.free_running:
+            self.free_running = False
+            self.timer.cancel()            # the plant's steps clock the node from now on
+            self.get_logger().info(f"plant state {k} arrived: the plant clocks the node again")
+        if self.last_step is not None and k < self.last_step - RESTART_BACK_STEPS:
+            self.get_logger().warning(f"plant state {k} after {self.last_step}: a restarted plant, answered "
+                                      f"afresh (the scenario goes on at {self.k_rt * self.dt_s:.2f} s)")
+            self.last_step = None
         if self.last_step is not None and k <= self.last_step:
             return                         # answered already (a re-sent or late state)
         self.last_step = k
@@ -221,15 +239,26 @@ class DriveCycleNode(Node):
         self.k_rt += 1
 
     def _on_silence_check(self) -> None:
-        """Real time: back to the wall clock when the plant went quiet (stopped, killed, not yet restarted)."""
-        if (not self.done and self.state_t is not None and self.timer.is_canceled()
-                and time.monotonic() - self.state_t > PLANT_SILENCE_S):
-            self.get_logger().warning(f"no /engine/state for {PLANT_SILENCE_S:g} s: publishing from the wall "
-                                      f"clock at {1.0 / self.dt_s:g} Hz until the plant's steps come back")
-            self.timer.reset()
+        """Real time: the wall clock takes over when no plant came within ``plant_wait_s`` or it went quiet."""
+        if self.done or self.free_running:
+            return
+        now = time.monotonic()
+        if self.state_t is None:
+            if now - self.t_start < self.plant_wait_s:
+                return
+            why = f"no plant state within {self.plant_wait_s:g} s"
+        elif now - self.state_t > PLANT_SILENCE_S:
+            why = f"no plant state for {PLANT_SILENCE_S:g} s (after step {self.last_step})"
+        else:
+            return
+        log = self.get_logger().info if self.state_t is None and not self.plant_wait_s else self.get_logger().warning
+        log(f"{why}: publishing from the wall clock at {1.0 / self.dt_s:g} Hz until the plant's states come")
+        self.free_running = True
+        self.timer.reset()
+        self._on_timer()
 
     def _on_timer(self) -> None:
-        if self.done:
+        if self.done or not self.free_running:
             return
         step = int(self.latest.step) if self.latest is not None else self.k_rt
         self._answer(step, self.k_rt * self.dt_s, self.latest)
