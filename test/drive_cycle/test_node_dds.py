@@ -183,7 +183,7 @@ def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_c
         rclpy.shutdown(context=ctx)
 
 
-def test_realtime_mode_is_clocked_by_the_plant_then_falls_back_to_its_own_clock(ros_domain_id, launch, node_cmd):
+def test_realtime_mode_is_clocked_by_the_plant_and_falls_back_to_its_clock(ros_domain_id, launch, node_cmd):
     """Realtime with a plant: nothing is published before the plant's first state (the profile waits for it);
     then every new /engine/state step is answered exactly once, with its step number and in order, however the
     states are timed (bursts, 25-ms gaps, a state sent twice, an older one late). When the plant goes quiet for
@@ -194,8 +194,9 @@ def test_realtime_mode_is_clocked_by_the_plant_then_falls_back_to_its_own_clock(
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     node = rclpy.create_node("rt_plant", context=ctx)
     pub = node.create_publisher(msgs.EngineState, "/engine/state", _qos())
-    thr = []
+    thr, veh = [], []
     node.create_subscription(msgs.ThrottleCommand, "/plant/throttle_cmd", thr.append, _qos())
+    node.create_subscription(msgs.VehicleState, "/vehicle/state", veh.append, _qos())
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
 
@@ -233,18 +234,21 @@ def test_realtime_mode_is_clocked_by_the_plant_then_falls_back_to_its_own_clock(
         assert answers == list(range(200)), (
             f"{len(answers)} answers; repeated {sorted({s for s in answers if answers.count(s) > 1})[:10]}, "
             f"missing {sorted(set(range(200)) - set(answers))[:10]}")
-        n1 = len(thr)
+        # the profile's clock is the plant's: the answer to step k is at k periods
+        assert [round(v.time_s / 0.01) for v in veh[:200]] == list(range(200))
         spin_for(1.2)                           # the plant is quiet: the clock takes over after 0.5 s
-        fallback = [m.step for m in thr[n1:]]
+        fallback = [m.step for m in thr[200:]]
         assert len(fallback) >= 30 and set(fallback) == {199}, fallback[:10]
-        n2 = len(thr)
-        for k in range(10):                     # a restarted plant
+        n2, v2 = len(thr), len(veh)
+        for k in (*range(10), 15):              # a restarted plant; steps 10-14 never arrive
             pub.publish(state(k))
             spin_for(0.01)
         spin_for(0.3)
         after = [m.step for m in thr[n2:]]
-        tail = after[max(i for i, s in enumerate(after) if s == 199) + 1:] if 199 in after else after
-        assert tail == list(range(10)), after
+        cut = max(i for i, s in enumerate(after) if s == 199) + 1 if 199 in after else 0
+        assert after[cut:] == [*range(10), 15], after
+        t = {v.step: v.time_s for v in veh[v2:] if v.step != 199}
+        assert sorted(t) == [*range(10), 15] and round((t[15] - t[9]) / 0.01) == 6, t   # it advanced over 10-14
         assert proc.poll() is None
     finally:
         node.destroy_node()

@@ -23,8 +23,10 @@ with step = k (a repeated step gets the same answer again, the profile is not ad
 (the plant applies it at its next tick; a repeated or older step is not answered; a jump back of more than 1 s
 is a restarted plant, answered afresh), and the profile advances one period per answer. Before the first state
 the node publishes nothing for ``plant_wait_s``, then, if no plant came, runs on a wall-clock timer at
-``rate_hz`` (its own step count); when the states stop for 0.5 s (``PLANT_SILENCE_S``: the plant ended or died)
-the timer publishes again, with the newest state's step, until the states come back or the scenario ends.
+``rate_hz`` (its own step count) until a plant's state comes. When the states stop for 0.5 s
+(``PLANT_SILENCE_S``: the plant ended or died) it warns and the timer publishes again, with the newest state's
+step, so that the scenario still ends (a run's ``end:`` is often the input node's exit). A plant step the node
+never saw (not expected on the reliable link) still advances the profile, so its time stays the plant's.
 Why not the timer alone: two free-running 100 Hz clocks answer some plant steps twice and others never (the
 60-min soak: 12 % of the steps missing, 13 % repeated), so a step often ran on the previous command, and the
 profile ran ahead of the plant by the time the plant took to start.
@@ -52,7 +54,7 @@ from .core.journal import CannotResume, InputJournal, JournalRecord, outputs_fro
 from .core.scenarios import make_scenario
 
 RPM_TO_RAD_S = math.pi / 30.0
-PLANT_SILENCE_S = 0.5    # real time: no state for this long -> the wall-clock timer publishes again
+PLANT_SILENCE_S = 0.5    # real time: no state for this long after the last -> the wall clock publishes again
 RESTART_BACK_STEPS = 100  # real time: a state this many steps before the last answered one = a restarted plant
 EXIT_CANNOT_RESUME = 4   # started mid-run (plant step > 0) and the journal cannot rebuild the state
 _MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
@@ -234,12 +236,21 @@ class DriveCycleNode(Node):
             self.last_step = None
         if self.last_step is not None and k <= self.last_step:
             return                         # answered already (a re-sent or late state)
+        unseen = 0 if self.last_step is None else min(k - self.last_step - 1, RESTART_BACK_STEPS)
+        if unseen:
+            outputs = outputs_from_state(msg)
+            for _ in range(unseen):        # keep the profile on the plant's time: one period per plant step
+                self.profile.command(k, self.k_rt * self.dt_s, None, outputs)
+                self.k_rt += 1
+            self.get_logger().warning(f"plant steps {self.last_step + 1}..{k - 1} never arrived: the profile "
+                                      f"advanced over them", throttle_duration_sec=5.0)
         self.last_step = k
         self._answer(k, self.k_rt * self.dt_s, msg)
         self.k_rt += 1
 
     def _on_silence_check(self) -> None:
-        """Real time: the wall clock takes over when no plant came within ``plant_wait_s`` or it went quiet."""
+        """Real time: the wall clock takes over when no plant came within ``plant_wait_s`` or the plant went quiet
+        for ``PLANT_SILENCE_S``."""
         if self.done or self.free_running:
             return
         now = time.monotonic()
@@ -248,7 +259,7 @@ class DriveCycleNode(Node):
                 return
             why = f"no plant state within {self.plant_wait_s:g} s"
         elif now - self.state_t > PLANT_SILENCE_S:
-            why = f"no plant state for {PLANT_SILENCE_S:g} s (after step {self.last_step})"
+            why = f"no plant state for {PLANT_SILENCE_S:g} s after step {self.last_step} (it ended, or it died)"
         else:
             return
         log = self.get_logger().info if self.state_t is None and not self.plant_wait_s else self.get_logger().warning
