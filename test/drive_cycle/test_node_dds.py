@@ -155,9 +155,10 @@ def test_ece15_with_real_plant_and_stoich_injector(ros_domain_id, ros_env, launc
 
 
 def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_cmd):
-    """Realtime: without any plant (``plant_wait_s`` 0: do not wait for one) the node publishes from the wall clock
-    at rate_hz (50 Hz here) for the scenario's duration, ends with cycle_finished and exits 0. The scenario lasts 6 s, not 3: the observer is
-    matched only when discovery is done, which took 3 s in 3 of 10 runs here on 2026-12-25 (old and new node)."""
+    """Realtime: without any plant (``plant_wait_s`` 0: do not wait for one) the node publishes from the wall
+    clock at rate_hz (50 Hz here) for the scenario's duration, ends with cycle_finished and exits 0. The scenario
+    lasts 6 s, not 3: the observer is matched only when discovery is done, which took 3 s in 3 of 10 runs here on
+    2026-12-25 (old and new node)."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     node = rclpy.create_node("rt_observer", context=ctx)
@@ -167,7 +168,6 @@ def test_realtime_mode_publishes_at_rate_and_exits(ros_domain_id, launch, node_c
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        # give the observer time to be discovered before the 1 s scenario starts
         proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "mode:=realtime",
                                "-p", "rate_hz:=50.0", "-p", "plant_wait_s:=0.0",
                                "-p", "scenario:=constant:throttle=12,rpm=1500,duration=6"),
@@ -187,16 +187,16 @@ def test_realtime_mode_is_clocked_by_the_plant_and_falls_back_to_its_clock(ros_d
     """Realtime with a plant: nothing is published before the plant's first state (the profile waits for it);
     then every new /engine/state step is answered exactly once, with its step number and in order, however the
     states are timed (bursts, 25-ms gaps, a state sent twice, an older one late). When the plant goes quiet for
-    more than 0.5 s the wall clock publishes again (the newest state's step); a plant that restarts at step 0 is
-    answered afresh, each step once. Before the fix the node's own 100 Hz timer answered: the 25-ms gaps gave
+    ``plant_silence_s`` the wall clock publishes again (the newest state's step); a plant that restarts at step
+    0 is answered afresh, each step once. Before the fix the node's own 100 Hz timer answered: the 25-ms gaps gave
     repeated steps, the bursts missing ones, and it published (and ran the profile) before the plant."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     node = rclpy.create_node("rt_plant", context=ctx)
     pub = node.create_publisher(msgs.EngineState, "/engine/state", _qos())
     thr, veh = [], []
-    node.create_subscription(msgs.ThrottleCommand, "/plant/throttle_cmd", thr.append, _qos())
-    node.create_subscription(msgs.VehicleState, "/vehicle/state", veh.append, _qos())
+    sub_thr = node.create_subscription(msgs.ThrottleCommand, "/plant/throttle_cmd", thr.append, _qos())
+    sub_veh = node.create_subscription(msgs.VehicleState, "/vehicle/state", veh.append, _qos())
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
 
@@ -211,14 +211,15 @@ def test_realtime_mode_is_clocked_by_the_plant_and_falls_back_to_its_clock(ros_d
         return m
 
     try:
+        # plant_silence_s 0.8: a pause of this process between two states must not look like a silent plant
         proc = launch(node_cmd("drive_cycle_node", "drive_cycle_node", "--ros-args", "-p", "mode:=realtime",
-                               "-p", "plant_wait_s:=60.0", "-p", "scenario:=constant:throttle=12,rpm=1500,duration=120"),
-                      name="drive_cycle_node")
+                               "-p", "plant_silence_s:=0.8",
+                               "-p", "scenario:=constant:throttle=12,rpm=1500,duration=120"), name="drive_cycle_node")
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not (pub.get_subscription_count() >= 1
-                                                   and node.count_publishers("/plant/throttle_cmd") >= 1):
+        while time.monotonic() < deadline and not (pub.get_subscription_count() >= 1 and sub_thr.get_publisher_count()
+                                                   >= 1 and sub_veh.get_publisher_count() >= 1):
             ex.spin_once(timeout_sec=0.05)
-        assert pub.get_subscription_count() >= 1, "the node's state reader never matched"
+        assert pub.get_subscription_count() >= 1 and sub_thr.get_publisher_count() >= 1, "never matched"
         spin_for(1.0)
         assert thr == [], f"published before the plant's first state: {[m.step for m in thr[:10]]}"
         gaps = (0.002, 0.025, 0.010, 0.0)
@@ -229,14 +230,14 @@ def test_realtime_mode_is_clocked_by_the_plant_and_falls_back_to_its_clock(ros_d
             if k == 130:
                 pub.publish(state(120))         # an older state, late
             spin_for(gaps[k % len(gaps)])
-        spin_for(0.3)                           # under the 0.5 s silence limit
+        spin_for(0.3)                           # under the 0.8 s silence limit
         answers = [m.step for m in thr]
         assert answers == list(range(200)), (
             f"{len(answers)} answers; repeated {sorted({s for s in answers if answers.count(s) > 1})[:10]}, "
             f"missing {sorted(set(range(200)) - set(answers))[:10]}")
         # the profile's clock is the plant's: the answer to step k is at k periods
         assert [round(v.time_s / 0.01) for v in veh[:200]] == list(range(200))
-        spin_for(1.2)                           # the plant is quiet: the clock takes over after 0.5 s
+        spin_for(1.5)                           # the plant is quiet: the clock takes over after 0.8 s
         fallback = [m.step for m in thr[200:]]
         assert len(fallback) >= 30 and set(fallback) == {199}, fallback[:10]
         n2, v2 = len(thr), len(veh)

@@ -7,9 +7,11 @@ Parameters
   ``constant:throttle=..,load=..`` or a CSV path.
 - ``vehicle_yaml`` (string, default "" = packaged config/vehicle.yaml); ``gear_strategy`` (string, "" = the
   cycle's default: regulation / nedc / ftp75 / japan_10_15mode / default).
-- ``mode`` ("lockstep" | "realtime"); ``rate_hz`` (double, 100): control rate (lockstep: must match the
-  plant's control period); ``exit_on_finish`` (bool, true); ``plant_wait_s`` (double, 10; real time: how long
-  to wait for the plant's first state before running on the node's own clock).
+- ``mode`` ("lockstep" | "realtime"); ``rate_hz`` (double, 100): control rate (must match the plant's control
+  period: each answered plant step advances the profile one period); ``exit_on_finish`` (bool, true);
+  ``plant_wait_s`` (double, 10; real time: how long to wait for a plant when no ``/engine/state`` publisher
+  exists before running on the node's own clock; while one exists the node waits for its first state);
+  ``plant_silence_s`` (double, 0.5; real time: no state for this long after the last -> the node's own clock).
 - ``journal`` (string, default "" = none; lockstep only): a file, one per run, where each answered step's
   inputs are appended before the answer goes out (core/journal.py). A node whose first state is step 0 starts
   the journal afresh; a node that starts while the plant is at step k > 0 (it was killed and restarted,
@@ -20,16 +22,16 @@ Parameters
 Lockstep: each ``/engine/state`` with step k is answered by ``/plant/throttle_cmd`` and ``/plant/load_cmd``
 with step = k (a repeated step gets the same answer again, the profile is not advanced twice), plus
 ``/vehicle/state``. Realtime: each new ``/engine/state`` step k is answered once, as it arrives, with step = k
-(the plant applies it at its next tick; a repeated or older step is not answered; a jump back of more than 1 s
-is a restarted plant, answered afresh), and the profile advances one period per answer. Before the first state
-the node publishes nothing for ``plant_wait_s``, then, if no plant came, runs on a wall-clock timer at
-``rate_hz`` (its own step count) until a plant's state comes. When the states stop for 0.5 s
-(``PLANT_SILENCE_S``: the plant ended or died) it warns and the timer publishes again, with the newest state's
-step, so that the scenario still ends (a run's ``end:`` is often the input node's exit). A plant step the node
-never saw (not expected on the reliable link) still advances the profile, so its time stays the plant's.
-Why not the timer alone: two free-running 100 Hz clocks answer some plant steps twice and others never (the
-60-min soak: 12 % of the steps missing, 13 % repeated), so a step often ran on the previous command, and the
-profile ran ahead of the plant by the time the plant took to start.
+(the plant applies it at its next tick; a repeated or older step is not answered; step 0 after a later step, or
+a jump back of more than 100 steps, is a restarted plant, answered afresh), and the profile advances one period
+per plant step. Before the first state the node publishes nothing; if no ``/engine/state`` publisher appeared
+within ``plant_wait_s`` it runs on a wall-clock timer at ``rate_hz`` (its own step count) until a plant's state
+comes. When the states stop for ``plant_silence_s`` (the plant ended or died) it warns and the timer publishes
+again, with the newest state's step, so that the scenario still ends (a run's ``end:`` is often the input node's
+exit); those ticks count as plant steps if the plant's states come back further on. Why not the timer alone:
+two free-running 100 Hz clocks answer some plant steps twice and others never (the 60-min soak: 12 % of the
+steps missing, 13 % repeated), so a step often ran on the previous command, and the profile ran ahead of the
+plant by the time the plant took to start.
 At the end of the scenario a final VehicleState with cycle_finished = true is published, a summary is
 logged and the process exits 0.
 """
@@ -54,8 +56,8 @@ from .core.journal import CannotResume, InputJournal, JournalRecord, outputs_fro
 from .core.scenarios import make_scenario
 
 RPM_TO_RAD_S = math.pi / 30.0
-PLANT_SILENCE_S = 0.5    # real time: no state for this long after the last -> the wall clock publishes again
 RESTART_BACK_STEPS = 100  # real time: a state this many steps before the last answered one = a restarted plant
+MAX_UNSEEN_STEPS = 60000  # real time: a forward jump beyond this (10 min at 100 Hz) is not replayed step by step
 EXIT_CANNOT_RESUME = 4   # started mid-run (plant step > 0) and the journal cannot rebuild the state
 _MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
 
@@ -71,6 +73,7 @@ class DriveCycleNode(Node):
         self.declare_parameter("exit_on_finish", True)
         self.declare_parameter("journal", "")
         self.declare_parameter("plant_wait_s", 10.0)
+        self.declare_parameter("plant_silence_s", 0.5)
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.mode = str(gp("mode"))
         if self.mode not in ("lockstep", "realtime"):
@@ -108,14 +111,15 @@ class DriveCycleNode(Node):
         self.k_rt = 0
         self.done = False
         self.state_t: float | None = None   # monotonic time of the newest state (real time)
-        self.plant_wait_s = float(gp("plant_wait_s"))
-        if not (math.isfinite(self.plant_wait_s) and self.plant_wait_s >= 0.0):
-            raise ValueError(f"plant_wait_s: must be finite and >= 0, got {self.plant_wait_s}")
+        self.plant_wait_s, self.plant_silence_s = float(gp("plant_wait_s")), float(gp("plant_silence_s"))
+        for name, v in (("plant_wait_s", self.plant_wait_s), ("plant_silence_s", self.plant_silence_s)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
         self.t_start = time.monotonic()
         self.free_running = False   # real time: the wall clock, not the plant, clocks the node
+        self.ticks_since_state = 0  # real time: the wall clock's answers since the newest state
         if self.mode == "realtime":
-            self.timer = self.create_timer(self.dt_s, self._on_timer)
-            self.timer.cancel()                 # runs only while the node is free-running
+            self.timer = self.create_timer(self.dt_s, self._on_timer, autostart=False)   # free-running only
             self.create_timer(0.05, self._on_silence_check)
         self.get_logger().info(f"scenario {self.scenario!r} ({type(self.profile).__name__}, "
                                f"{self.profile.duration_s:g} s), mode {self.mode}, {rate:g} Hz")
@@ -226,40 +230,48 @@ class DriveCycleNode(Node):
     def _on_state_realtime(self, msg: EngineState) -> None:
         self.state_t = time.monotonic()
         k = int(msg.step)
+        ticks, self.ticks_since_state = self.ticks_since_state, 0
         if self.free_running:
             self.free_running = False
             self.timer.cancel()            # the plant's steps clock the node from now on
             self.get_logger().info(f"plant state {k} arrived: the plant clocks the node again")
-        if self.last_step is not None and k < self.last_step - RESTART_BACK_STEPS:
-            self.get_logger().warning(f"plant state {k} after {self.last_step}: a restarted plant, answered "
-                                      f"afresh (the scenario goes on at {self.k_rt * self.dt_s:.2f} s)")
-            self.last_step = None
-        if self.last_step is not None and k <= self.last_step:
+        last = self.last_step
+        if last is not None and (k < last - RESTART_BACK_STEPS or (k == 0 and last > 0)):
+            self.get_logger().warning(f"plant state {k} after {last}: a restarted plant, answered afresh "
+                                      f"(the scenario goes on at {self.k_rt * self.dt_s:.2f} s)")
+            last = self.last_step = None
+        if last is not None and k <= last:
             return                         # answered already (a re-sent or late state)
-        unseen = 0 if self.last_step is None else min(k - self.last_step - 1, RESTART_BACK_STEPS)
-        if unseen:
+        unseen = 0 if last is None else k - last - 1 - ticks   # the clock's ticks stood for plant steps
+        if unseen > 0:
+            if unseen > MAX_UNSEEN_STEPS:
+                self.get_logger().warning(f"plant state {k} after {last}: {unseen} steps not replayed")
+                unseen = 0
             outputs = outputs_from_state(msg)
-            for _ in range(unseen):        # keep the profile on the plant's time: one period per plant step
-                self.profile.command(k, self.k_rt * self.dt_s, None, outputs)
+            for i in range(unseen):        # keep the profile on the plant's time: one period per plant step
+                self.profile.command(last + 1 + i, self.k_rt * self.dt_s, None, outputs)
                 self.k_rt += 1
-            self.get_logger().warning(f"plant steps {self.last_step + 1}..{k - 1} never arrived: the profile "
-                                      f"advanced over them", throttle_duration_sec=5.0)
+            self.get_logger().warning(f"plant steps {last + 1}..{k - 1} never arrived: the profile advanced "
+                                      f"over them", throttle_duration_sec=5.0)
         self.last_step = k
         self._answer(k, self.k_rt * self.dt_s, msg)
         self.k_rt += 1
 
     def _on_silence_check(self) -> None:
-        """Real time: the wall clock takes over when no plant came within ``plant_wait_s`` or the plant went quiet
-        for ``PLANT_SILENCE_S``."""
+        """Real time: the wall clock takes over when no plant appeared within ``plant_wait_s`` or the plant went
+        quiet for ``plant_silence_s``."""
         if self.done or self.free_running:
             return
         now = time.monotonic()
         if self.state_t is None:
+            if self.sub_state.get_publisher_count() > 0:
+                self.t_start = now         # a plant exists and has not stepped yet: wait for it
+                return
             if now - self.t_start < self.plant_wait_s:
                 return
-            why = f"no plant state within {self.plant_wait_s:g} s"
-        elif now - self.state_t > PLANT_SILENCE_S:
-            why = f"no plant state for {PLANT_SILENCE_S:g} s after step {self.last_step} (it ended, or it died)"
+            why = f"no plant within {self.plant_wait_s:g} s"
+        elif now - self.state_t > self.plant_silence_s:
+            why = f"no plant state for {self.plant_silence_s:g} s after step {self.last_step} (it ended, or died)"
         else:
             return
         log = self.get_logger().info if self.state_t is None and not self.plant_wait_s else self.get_logger().warning
@@ -274,6 +286,7 @@ class DriveCycleNode(Node):
         step = int(self.latest.step) if self.latest is not None else self.k_rt
         self._answer(step, self.k_rt * self.dt_s, self.latest)
         self.k_rt += 1
+        self.ticks_since_state += 1
 
     def _finish(self, step: int, time_s: float) -> None:
         self.done = True

@@ -388,6 +388,7 @@ class EnginePlantNode(Node):
         st.flags = flags
         st.fuel_source = getattr(self, "source", "initial")
         self.pub_state.publish(st)
+        self._last_state_msg = st
         self._watch_states(flags, float(o[L.O_TIME]))
         lam = LambdaSensor()
         lam.header = s.header
@@ -583,9 +584,12 @@ class EnginePlantNode(Node):
     def _settle_at_first_commands(self, executor, timeout_s: float = 2.0) -> None:
         """Real time: wait (bounded) for the first throttle and dyno load commands and restart settled at that
         operating point, as a lockstep run starts (experiments: initial_speed_rpm 0 = steady speed)."""
-        t0 = time.monotonic()
+        t0 = last = time.monotonic()
         while rclpy.ok() and not all(self._first_cmd.values()) and time.monotonic() - t0 < timeout_s:
             executor.spin_once(timeout_sec=0.02)
+            if time.monotonic() - last > 0.25:   # the input node answers states: one it missed is sent again
+                self.pub_state.publish(self._last_state_msg)
+                last = time.monotonic()
         if not all(self._first_cmd.values()) or self.load["mode"] not in ("torque", "speed"):
             return
         thr, ld = float(self.throttle_deg), self.load
