@@ -73,6 +73,11 @@ def scenario(minutes: float, controller: str, minimal: bool, out: Path) -> Path:
             {"name": "ctrl", "pkg": "afr_controller_node", "exe": "afr_controller_node",
              "parameters": {"controller": controller, "autostart": "activate", "desired_afr": 14.7}},
         ]
+    # the plant starts once every reader of its state and sensors is matched, as the experiment bench's does:
+    # the recorder too (with 1, session 11's soak bag began at step 13 on /engine/state and /engine/sensors)
+    readers = ({"min_state_readers": 1, "min_sensors_readers": 1} if minimal
+               else {"min_state_readers": 3, "min_sensors_readers": 2})   # input, recorder, catalyst / ctrl, recorder
+    nodes[-1]["parameters"].update(readers)
     doc = {"name": "soak", "nodes": nodes, "end": {"node": "engine_plant", "timeout_s": dur + 300,
                                                     "shutdown_timeout_s": 20}}
     p = out / "soak.yaml"
