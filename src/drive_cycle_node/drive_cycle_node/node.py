@@ -21,17 +21,10 @@ Parameters
 
 Lockstep: each ``/engine/state`` with step k is answered by ``/plant/throttle_cmd`` and ``/plant/load_cmd``
 with step = k (a repeated step gets the same answer again, the profile is not advanced twice), plus
-``/vehicle/state``. Realtime: each new ``/engine/state`` step k is answered once, as it arrives, with step = k
-(the plant applies it at its next tick; a repeated or older step is not answered; step 0 after a later step, or
-a jump back of more than 100 steps, is a restarted plant, answered afresh), and the profile advances one period
-per plant step. Before the first state the node publishes nothing; if no ``/engine/state`` publisher appeared
-within ``plant_wait_s`` it runs on a wall-clock timer at ``rate_hz`` (its own step count) until a plant's state
-comes. When the states stop for ``plant_silence_s`` (the plant ended or died) it warns and the timer publishes
-again, with the newest state's step, so that the scenario still ends (a run's ``end:`` is often the input node's
-exit); those ticks count as plant steps if the plant's states come back further on. Why not the timer alone:
-two free-running 100 Hz clocks answer some plant steps twice and others never (the 60-min soak: 12 % of the
-steps missing, 13 % repeated), so a step often ran on the previous command, and the profile ran ahead of the
-plant by the time the plant took to start.
+``/vehicle/state``. Realtime: each new ``/engine/state`` step k is answered once, as it arrives, with step = k,
+and the profile advances one period per plant step; before the first state nothing is published; the wall clock
+takes over when no plant appears within ``plant_wait_s`` or its states stop for ``plant_silence_s`` (the protocol
+and why: core/realtime_clock.py, a ROS-free state machine this node feeds with states, checks and ticks).
 At the end of the scenario a final VehicleState with cycle_finished = true is published, a summary is
 logged and the process exits 0.
 """
@@ -53,11 +46,10 @@ from afr_hil_msgs.msg import EngineState, LoadCommand, ThrottleCommand, VehicleS
 from .core.commands import InputCommand, PlantOutputs
 from .core.drive_cycle import DriveCycleProfile
 from .core.journal import CannotResume, InputJournal, JournalRecord, outputs_from_state, resume
+from .core.realtime_clock import RealtimeClock
 from .core.scenarios import make_scenario
 
 RPM_TO_RAD_S = math.pi / 30.0
-RESTART_BACK_STEPS = 100  # real time: a state this many steps before the last answered one = a restarted plant
-MAX_UNSEEN_STEPS = 60000  # real time: a forward jump beyond this (10 min at 100 Hz) is not replayed step by step
 EXIT_CANNOT_RESUME = 4   # started mid-run (plant step > 0) and the journal cannot rebuild the state
 _MODES = {"torque": LoadCommand.MODE_TORQUE, "speed": LoadCommand.MODE_SPEED, "vehicle": LoadCommand.MODE_VEHICLE}
 
@@ -108,16 +100,11 @@ class DriveCycleNode(Node):
         self.latest: EngineState | None = None
         self.last_step: int | None = None
         self.last_cmd: InputCommand | None = None
-        self.k_rt = 0
         self.done = False
-        self.state_t: float | None = None   # monotonic time of the newest state (real time)
-        self.plant_wait_s, self.plant_silence_s = float(gp("plant_wait_s")), float(gp("plant_silence_s"))
-        for name, v in (("plant_wait_s", self.plant_wait_s), ("plant_silence_s", self.plant_silence_s)):
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
-        self.t_start = time.monotonic()
-        self.free_running = False   # real time: the wall clock, not the plant, clocks the node
-        self.ticks_since_state = 0  # real time: the wall clock's answers since the newest state
+        self._answered: int | None = None   # real time: the newest answered step (for the logs)
+        # real time: which state or wall-clock tick is answered (raises ValueError naming a bad parameter)
+        self.clock = RealtimeClock(self.dt_s, float(gp("plant_wait_s")), float(gp("plant_silence_s")),
+                                   time.monotonic())
         if self.mode == "realtime":
             self.timer = self.create_timer(self.dt_s, self._on_timer, autostart=False)   # free-running only
             self.create_timer(0.05, self._on_silence_check)
@@ -228,65 +215,48 @@ class DriveCycleNode(Node):
         self._answer(k, float(msg.time_s), msg)
 
     def _on_state_realtime(self, msg: EngineState) -> None:
-        self.state_t = time.monotonic()
-        k = int(msg.step)
-        ticks, self.ticks_since_state = self.ticks_since_state, 0
-        if self.free_running:
-            self.free_running = False
+        was_free = self.clock.free_running
+        ans = self.clock.on_state(int(msg.step), time.monotonic())
+        if was_free:
             self.timer.cancel()            # the plant's steps clock the node from now on
-            self.get_logger().info(f"plant state {k} arrived: the plant clocks the node again")
-        last = self.last_step
-        if last is not None and (k < last - RESTART_BACK_STEPS or (k == 0 and last > 0)):
-            self.get_logger().warning(f"plant state {k} after {last}: a restarted plant, answered afresh "
-                                      f"(the scenario goes on at {self.k_rt * self.dt_s:.2f} s)")
-            last = self.last_step = None
-        if last is not None and k <= last:
+            self.get_logger().info(f"plant state {msg.step} arrived: the plant clocks the node again")
+        if ans is None:
             return                         # answered already (a re-sent or late state)
-        unseen = 0 if last is None else k - last - 1 - ticks   # the clock's ticks stood for plant steps
-        if unseen > 0:
-            if unseen > MAX_UNSEEN_STEPS:
-                self.get_logger().warning(f"plant state {k} after {last}: {unseen} steps not replayed")
-                unseen = 0
+        log = self.get_logger()
+        if ans.restarted_after is not None:
+            log.warning(f"plant state {ans.step} after {ans.restarted_after}: a restarted plant, answered afresh "
+                        f"(the scenario goes on at {ans.time_s:.2f} s)")
+        if ans.dropped_unseen:
+            log.warning(f"plant state {ans.step} after {self._answered}: {ans.dropped_unseen} steps not replayed")
+        if ans.replay is not None:
+            r = ans.replay
             outputs = outputs_from_state(msg)
-            for i in range(unseen):        # keep the profile on the plant's time: one period per plant step
-                self.profile.command(last + 1 + i, self.k_rt * self.dt_s, None, outputs)
-                self.k_rt += 1
-            self.get_logger().warning(f"plant steps {last + 1}..{k - 1} never arrived: the profile advanced "
-                                      f"over them", throttle_duration_sec=5.0)
-        self.last_step = k
-        self._answer(k, self.k_rt * self.dt_s, msg)
-        self.k_rt += 1
+            for i in range(r.count):       # keep the profile on the plant's time: one period per plant step
+                self.profile.command(r.first_step + i, (r.first_k + i) * self.dt_s, None, outputs)
+            log.warning(f"plant steps {r.first_step}..{ans.step - 1} never arrived: the profile advanced "
+                        f"over them", throttle_duration_sec=5.0)
+        self._answered = ans.step
+        self._answer(ans.step, ans.time_s, msg)
 
     def _on_silence_check(self) -> None:
         """Real time: the wall clock takes over when no plant appeared within ``plant_wait_s`` or the plant went
-        quiet for ``plant_silence_s``."""
-        if self.done or self.free_running:
+        quiet for ``plant_silence_s`` (core/realtime_clock.py decides)."""
+        if self.done:
             return
-        now = time.monotonic()
-        if self.state_t is None:
-            if self.sub_state.get_publisher_count() > 0:
-                self.t_start = now         # a plant exists and has not stepped yet: wait for it
-                return
-            if now - self.t_start < self.plant_wait_s:
-                return
-            why = f"no plant within {self.plant_wait_s:g} s"
-        elif now - self.state_t > self.plant_silence_s:
-            why = f"no plant state for {self.plant_silence_s:g} s after step {self.last_step} (it ended, or died)"
-        else:
+        fr = self.clock.on_check(time.monotonic(), self.sub_state.get_publisher_count() > 0)
+        if fr is None:
             return
-        log = self.get_logger().info if self.state_t is None and not self.plant_wait_s else self.get_logger().warning
-        log(f"{why}: publishing from the wall clock at {1.0 / self.dt_s:g} Hz until the plant's states come")
-        self.free_running = True
+        log = self.get_logger().info if fr.expected else self.get_logger().warning
+        log(f"{fr.why}: publishing from the wall clock at {1.0 / self.dt_s:g} Hz until the plant's states come")
         self.timer.reset()
         self._on_timer()
 
     def _on_timer(self) -> None:
-        if self.done or not self.free_running:
+        if self.done:
             return
-        step = int(self.latest.step) if self.latest is not None else self.k_rt
-        self._answer(step, self.k_rt * self.dt_s, self.latest)
-        self.k_rt += 1
-        self.ticks_since_state += 1
+        ans = self.clock.on_tick()
+        if ans is not None:
+            self._answer(ans.step, ans.time_s, self.latest)
 
     def _finish(self, step: int, time_s: float) -> None:
         self.done = True
