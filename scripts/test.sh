@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The README's test command: bring the venv up to date (scripts/bootstrap.sh), then run the whole pytest suite
-# (including slow and DDS tests; CI runs exactly this). Extra arguments go to pytest, e.g.
+# (including slow and DDS tests; CI runs exactly this) on 2 pytest-xdist workers, a test module to a worker
+# (--dist loadscope: a module's shared bench stays in one process; each DDS test holds its own ROS domain).
+# AFR_HIL_TEST_WORKERS sets the number (0 = in this process). Extra arguments go to pytest, e.g.
 #   bash scripts/test.sh -m "not slow"        bash scripts/test.sh test/infra -k echo
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,7 +16,10 @@ unset _ROS_WHEELS_BOOTSTRAP_COMPLETE              # the venv's interpreter sets 
 args=("$@")
 [ ${#args[@]} -gt 0 ] || args=(test/)
 set +e
-"$VENV/bin/python" -m pytest -raR --durations=15 --timeout=900 "${args[@]}"
+workers="${AFR_HIL_TEST_WORKERS:-2}"
+xdist=(-n "$workers")
+[ "$workers" = 0 ] || xdist+=(--dist loadscope)
+"$VENV/bin/python" -m pytest -raR --durations=15 --timeout=900 "${xdist[@]}" "${args[@]}"
 rc=$?
 set -e
 case $rc in

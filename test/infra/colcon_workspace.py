@@ -93,3 +93,22 @@ def build(root: Path, base_env: dict[str, str]) -> ColconWorkspace:
     if r.returncode != 0:
         raise ColconBuildError(f"colcon build failed:\n{r.stdout[-6000:]}\n{r.stderr[-4000:]}")
     return ColconWorkspace(root, _sourced_env(root / "install", env))
+
+
+def build_shared(root: Path, base_env: dict[str, str]) -> ColconWorkspace:
+    """``build`` once for every process of a test run (the pytest-xdist workers share ``root``): the first takes
+    the lock and builds, the others wait and reuse its install (a build costs ~70 s of the 2 cores)."""
+    import fcntl
+    import json
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with open(root.with_name(root.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = root / "sourced_env.json"
+        if done.exists():
+            return ColconWorkspace(root, json.loads(done.read_text()))
+        if root.exists():
+            shutil.rmtree(root)          # a build that failed: try again, and fail with colcon's own output
+        ws = build(root, base_env)
+        done.write_text(json.dumps(ws.env))
+        return ws
