@@ -7,7 +7,8 @@ Run: .venv/bin/python bench/can_loop_bench.py [--cycle-s 195] [--hil-s 40] [--sk
    (the controllers on the plant's ROS domain). Prints the lambda metrics of both (afr_bench.report.run_metrics on
    the in-cylinder AFR, fuel-cut samples excluded, from 1 s, as in the cycle tables) with their ratio, and the sensor-to-injector
    latency at the plant (a probe node in the plant's domain: arrival of /plant/injector_cmd for step k minus
-   arrival of /engine/sensors step k) with and without the bridge pair (p50/p99, and the p99 the pair adds).
+   arrival of /engine/sensors step k) with and without the bridge pair (p50/p99, and the p99 the pair adds),
+   and, through CAN, that latency hop by hop (each bridge's ``latency_trace``, ecu_bridge_node/core/hop_trace.py).
 2. HIL: the 5.3.3 step test with the CAN-only virtual ECU (PID) behind the ecu_on_can bridge against the PID as
    a ROS node (scenarios/can_hil_step.yaml), the table-5.3 metrics (window 10-40 s) and ratios.
 3. The DBC's bus load at 500 kbit/s (nominal and worst-case bit stuffing).
@@ -25,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from ecu_bridge_node.core import hop_trace as ht
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 REPO = Path(__file__).resolve().parents[1]
@@ -59,12 +62,12 @@ class LatencyProbe:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("latency_probe", context=self.ctx)
-        self.sens: dict[int, float] = {}
-        self.cmd: dict[int, float] = {}
+        self.sens: dict[int, int] = {}   # step -> CLOCK_MONOTONIC [ns] of arrival (the bridges' traces use it too)
+        self.cmd: dict[int, int] = {}
         self.node.create_subscription(EcuSensors, "/engine/sensors",
-                                      lambda m: self.sens.setdefault(int(m.step), time.monotonic()), LOCKSTEP_QOS)
+                                      lambda m: self.sens.setdefault(int(m.step), time.monotonic_ns()), LOCKSTEP_QOS)
         self.node.create_subscription(InjectorCommand, "/plant/injector_cmd",
-                                      lambda m: self.cmd.setdefault(int(m.step), time.monotonic()), LOCKSTEP_QOS)
+                                      lambda m: self.cmd.setdefault(int(m.step), time.monotonic_ns()), LOCKSTEP_QOS)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.stop = False
@@ -81,10 +84,11 @@ class LatencyProbe:
         self.node.destroy_node()
         self.rclpy.shutdown(context=self.ctx)
         lat = [self.cmd[k] - self.sens[k] for k in self.sens if k in self.cmd]
-        return np.asarray(lat) * 1e3
+        return np.asarray(lat) * 1e-6
 
 
-def run(path: Path, run_dir: Path, domain: int, probe: bool, duration_s: float) -> tuple[Path, np.ndarray | None, float]:
+def run(path: Path, run_dir: Path, domain: int, probe: bool, duration_s: float):
+    """-> (bag, latency [ms] per step from the settled start or None, wall [s], the probe or None)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     p = LatencyProbe(domain) if probe else None
     t0 = time.monotonic()
@@ -99,7 +103,46 @@ def run(path: Path, run_dir: Path, domain: int, probe: bool, duration_s: float) 
         lat = lat[100:]     # the settled start: the first second has the controllers' first (late) answers
     if rc != 0:
         raise SystemExit(f"{path.name}: afr-bench up exited {rc}; log {run_dir.parent / (run_dir.name + '.log')}")
-    return run_dir / "bag", lat, wall
+    return run_dir / "bag", lat, wall, p
+
+
+HOPS = (  # (from, to): probe stages are "probe_sensors" / "probe_cmd", the rest hop_trace events
+    ("probe_sensors", ht.SENSORS_IN, "plant -> hil_bridge (DDS; vs the probe's own delivery)"),
+    (ht.SENSORS_IN, ht.SYNC_SENT, "hil_bridge: encode, write 3-4 frames"),
+    (ht.SYNC_SENT, ht.SYNC_RECEIVED, "CAN link: pty -> can_link -> pty, python-can read"),
+    (ht.SYNC_RECEIVED, ht.SENSORS_PUBLISHED, "ecu_bridge: assemble, publish"),
+    (ht.SENSORS_PUBLISHED, ht.CMD_IN, "ecu_bridge -> controller -> ecu_bridge (DDS x2 + control law)"),
+    (ht.CMD_IN, ht.INJ_SENT, "ecu_bridge: arbiter, encode, write"),
+    (ht.INJ_SENT, ht.INJ_RECEIVED, "CAN link back"),
+    (ht.INJ_RECEIVED, ht.CMD_PUBLISHED, "hil_bridge: decode, publish"),
+    (ht.CMD_PUBLISHED, "probe_cmd", "hil_bridge -> plant (DDS; at the probe)"),
+)
+
+
+def per_hop(probe, traces: list[Path], skip_steps: int = 100) -> None:
+    """Each hop's p50 / p99 [ms] over the steps every stage saw (from the settled start on)."""
+    stages: dict = {"probe_sensors": probe.sens, "probe_cmd": probe.cmd}
+    for path in traces:
+        rows = np.load(path)
+        for ev in ht.NAMES:
+            t = ht.first_times(rows, ev)
+            if t:
+                stages[ev] = t
+    missing = {x for a, b, _ in HOPS for x in (a, b)} - set(stages)
+    if missing:
+        print(f"  per hop: no marks for {sorted(ht.NAMES.get(x, str(x)) for x in missing)}: not shown")
+        return
+    steps = sorted(set.intersection(*(set(v) for v in stages.values())))
+    steps = [k for k in steps if k >= skip_steps]
+    print(f"  per hop, through CAN ({len(steps)} steps seen by every stage) [ms]:")
+    print(f"    {'hop':<66}{'p50':>7}{'p99':>7}{'max':>7}")
+    total = np.zeros(len(steps))
+    for a, b, name in HOPS:
+        d = np.array([stages[b][k] - stages[a][k] for k in steps]) * 1e-6
+        total += d
+        print(f"    {name:<66}{np.percentile(d, 50):>7.2f}{np.percentile(d, 99):>7.2f}{d.max():>7.2f}")
+    print(f"    {'sum (= sensors to injector at the probe)':<66}{np.percentile(total, 50):>7.2f}"
+          f"{np.percentile(total, 99):>7.2f}{total.max():>7.2f}")
 
 
 def metrics(bag: Path, t_start_s: float, t_disturbance_s: float | None = None):
@@ -142,14 +185,22 @@ def main() -> int:
     out = Path(tempfile.mkdtemp(prefix="can_loop_bench_"))
     print(f"runs under {out}")
     if not a.skip_loop:
+        traces = [out / "loop_can" / f"{b}_trace.npy" for b in ("hil_bridge", "ecu_bridge")]
+
         def edit(n):
             n["engine_plant"]["parameters"]["duration_s"] = a.cycle_s
+            for b, t in zip(("hil_bridge", "ecu_bridge"), traces):
+                if b in n:
+                    n[b]["parameters"]["latency_trace"] = str(t)
         res = {}
         for bridged in (False, True):
             path = scenario("can_loop_ece15.yaml", bridged, edit, out)
             with domains.domain() as dom:
-                bag, lat, wall = run(path, out / ("loop_can" if bridged else "loop_ros"), dom, True, a.cycle_s)
+                bag, lat, wall, probe = run(path, out / ("loop_can" if bridged else "loop_ros"), dom, True,
+                                            a.cycle_s)
             res[bridged] = (metrics(bag, 1.0), lat)
+            if bridged:
+                per_hop(probe, traces)
             print(f"  ECE-15 {'through CAN' if bridged else 'without bridges'}: {wall:.0f} s wall, latency "
                   f"p50 {np.percentile(lat, 50):.2f} ms p99 {np.percentile(lat, 99):.2f} ms ({lat.size} steps)")
         compare(f"ECE-15 {a.cycle_s:g} s real time, PID then fuzzy PID (live swap at step 7000)", res[False][0],
@@ -168,7 +219,7 @@ def main() -> int:
         for bridged in (False, True):
             path = scenario("can_hil_step.yaml", bridged, edit_hil, out, extra_nodes=[pid])
             with domains.domain() as dom:
-                bag, _lat, wall = run(path, out / ("hil_can" if bridged else "hil_ros"), dom, False, a.hil_s)
+                bag, _lat, wall, _p = run(path, out / ("hil_can" if bridged else "hil_ros"), dom, False, a.hil_s)
             res[bridged] = metrics(bag, 10.0, 20.0)
         compare(f"5.3.3 step test {a.hil_s:g} s real time, PID", res[False], res[True],
                 ("PID ROS node", "virtual ECU on CAN"))

@@ -16,7 +16,8 @@ or a .blf/.asc path), ``timeout_cycles`` (3), ``max_delta_counter`` (1), ``coola
 the value sent as coolant temperature, 363.15 K: the plant models a warm engine and has no coolant state),
 ``control_period_s`` (engine_on_can: dt_s of the published sensors, 0.01), ``stale_steps`` (ecu_on_can: an
 injector frame answering a sample more than this many samples old is rejected as stale, 50), ``watchdog_steps``
-(engine_on_can: the arbiter's silence limit, 10).
+(engine_on_can: the arbiter's silence limit, 10), ``latency_trace`` ("" or a .npy path: per-hop times of each
+sample, core/hop_trace.py, written at exit; bench/can_loop_bench.py).
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ from afr_hil_msgs.msg import (CanBridgeStatus, ControllerStatus, EcuSensors, Inj
 from afr_hil_spin import until_shutdown
 
 from .can_io import CanPort
+from .core import hop_trace as ht
 from .core.codec import Decoded, FrameDecoder
 from .core.database import ECU_FRAMES, ENGINE_FRAMES, frame_specs, load_database
 from .core.samples import (KIND_NAMES, EngineFrameSender, EngineSample, InjectorFrameSender, InjectorSample,
@@ -65,6 +67,7 @@ class EcuBridgeNode(Node):
         self.dt_s = float(p("control_period_s", 0.01))
         self.stale_steps = int(p("stale_steps", 50))
         watchdog_steps = int(p("watchdog_steps", 10))
+        trace_path = str(p("latency_trace", ""))
         for name, v in (("timeout_cycles", timeout_cycles), ("coolant_temperature_k", self.coolant_k),
                         ("control_period_s", self.dt_s)):
             if not (math.isfinite(v) and v > 0):
@@ -77,6 +80,10 @@ class EcuBridgeNode(Node):
         rx_names = ECU_FRAMES if engine_side else ENGINE_FRAMES
         self.decoder = FrameDecoder(rx_names, db, max_delta)
         self.extra_rejects: Counter = Counter()
+        if trace_path and not trace_path.endswith(".npy"):
+            raise ValueError(f"latency_trace: {trace_path!r} must end in .npy")
+        self.trace = ht.HopTrace(trace_path) if trace_path else None
+        self._t_rx_ns = 0                 # when the frame being handled was read (receive thread)
         self.port = CanPort(self.interface, self.channel, bitrate, log)
         self.lock = threading.Lock()
         self._valid_seen: tuple = ()
@@ -114,6 +121,7 @@ class EcuBridgeNode(Node):
             msg = self.port.recv(0.005)
             if msg is None:
                 continue
+            self._t_rx_ns = time.monotonic_ns()
             d = self.decoder.decode_message(msg)
             if not isinstance(d, Decoded):
                 continue
@@ -128,6 +136,8 @@ class EcuBridgeNode(Node):
 
     # ------------------------------------------------------------------ ecu_on_can (HIL)
     def _on_plant_sensors(self, m: EcuSensors) -> None:
+        if self.trace is not None:
+            self.trace.mark(ht.SENSORS_IN, int(m.step))
         lam = float(m.lambda_sensor)
         clipped = math.isfinite(lam) and (lam <= LAMBDA_MIN + 1e-9 or lam >= LAMBDA_MAX - 1e-9)
         s = EngineSample(step=int(m.step), speed_rpm=m.engine_speed_rpm, map_kpa=m.manifold_pressure_kpa,
@@ -138,6 +148,8 @@ class EcuBridgeNode(Node):
             self.newest_step = s.step
         for f in frames:
             self.port.send(f)
+        if self.trace is not None:
+            self.trace.mark(ht.SYNC_SENT, s.step)
 
     def _on_ecu_frame(self, d: Decoded) -> None:
         now = time.monotonic()
@@ -160,6 +172,9 @@ class EcuBridgeNode(Node):
         m.step, m.fuel_mass_flow_g_s, m.release = int(c.step), float(c.fuel_g_s), bool(c.release)
         m.controller_name, m.source_node = f"can:{self.ecu_kind}", self.fqn
         self.cmd_pub.publish(m)
+        if self.trace is not None:
+            self.trace.mark(ht.INJ_RECEIVED, m.step, self._t_rx_ns)
+            self.trace.mark(ht.CMD_PUBLISHED, m.step)
 
     # ------------------------------------------------------------------ engine_on_can
     def _on_engine_frame(self, d: Decoded) -> None:
@@ -178,6 +193,9 @@ class EcuBridgeNode(Node):
         lam.header, lam.step = m.header, m.step
         lam.lambda_value, lam.afr, lam.saturated = s.lambda_value, s.lambda_value * AFR_STOICH, s.lambda_clipped
         self.lambda_pub.publish(lam)
+        if self.trace is not None:
+            self.trace.mark(ht.SYNC_RECEIVED, m.step, self._t_rx_ns)
+            self.trace.mark(ht.SENSORS_PUBLISHED, m.step)
         with self.lock:
             if s.step > 0:
                 self.arbiter.advanced(s.step - 1)
@@ -194,8 +212,12 @@ class EcuBridgeNode(Node):
             f = self.inj.injector(InjectorSample(step=step, fuel_g_s=fuel_g_s, release=release))
             if f is not None:
                 self.port.send(f)
+                if self.trace is not None:
+                    self.trace.mark(ht.INJ_SENT, step)
 
     def _on_controller_cmd(self, m: InjectorCommand) -> None:
+        if self.trace is not None:
+            self.trace.mark(ht.CMD_IN, int(m.step))
         if not math.isfinite(m.fuel_mass_flow_g_s):
             self.extra_rejects["non_finite_command"] += 1
             return
@@ -273,6 +295,9 @@ class EcuBridgeNode(Node):
         self._running = False
         self.rx.join(timeout=1.0)
         self.port.close()
+        if self.trace is not None:
+            self.get_logger().info(f"latency trace: {len(self.trace.rows())} marks to {self.trace.save()}"
+                                   + (f", {self.trace.overflow} beyond its capacity" if self.trace.overflow else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
