@@ -110,7 +110,7 @@ HOPS = (  # (from, to): probe stages are "probe_sensors" / "probe_cmd", the rest
     ("probe_sensors", ht.SENSORS_IN, "plant -> hil_bridge (DDS; vs the probe's own delivery)"),
     (ht.SENSORS_IN, ht.SYNC_SENT, "hil_bridge: encode, write 3-4 frames"),
     (ht.SYNC_SENT, ht.SYNC_RECEIVED, "CAN link: pty -> can_link -> pty, python-can read"),
-    (ht.SYNC_RECEIVED, ht.SENSORS_PUBLISHED, "ecu_bridge: assemble, publish"),
+    (ht.SYNC_RECEIVED, ht.SENSORS_PUBLISHED, "ecu_bridge: assemble, publish sensors + lambda"),
     (ht.SENSORS_PUBLISHED, ht.CMD_IN, "ecu_bridge -> controller -> ecu_bridge (DDS x2 + control law)"),
     (ht.CMD_IN, ht.INJ_SENT, "ecu_bridge: arbiter, encode, write"),
     (ht.INJ_SENT, ht.INJ_RECEIVED, "CAN link back"),
@@ -123,6 +123,9 @@ def per_hop(probe, traces: list[Path], skip_steps: int = 100) -> None:
     """Each hop's p50 / p99 [ms] over the steps every stage saw (from the settled start on)."""
     stages: dict = {"probe_sensors": probe.sens, "probe_cmd": probe.cmd}
     for path in traces:
+        if not path.is_file():
+            print(f"  per hop: {path} was not written (see the bridge's log)")
+            continue
         rows = np.load(path)
         for ev in ht.NAMES:
             t = ht.first_times(rows, ev)
@@ -134,6 +137,9 @@ def per_hop(probe, traces: list[Path], skip_steps: int = 100) -> None:
         return
     steps = sorted(set.intersection(*(set(v) for v in stages.values())))
     steps = [k for k in steps if k >= skip_steps]
+    if not steps:
+        print("  per hop: no step after the settled start was seen by every stage: not shown")
+        return
     print(f"  per hop, through CAN ({len(steps)} steps seen by every stage) [ms]:")
     print(f"    {'hop':<66}{'p50':>7}{'p99':>7}{'max':>7}")
     total = np.zeros(len(steps))

@@ -17,9 +17,9 @@ args=("$@")
 [ ${#args[@]} -gt 0 ] || args=(test/)
 set +e
 workers="${AFR_HIL_TEST_WORKERS:-2}"
-xdist=(-n "$workers")
-[ "$workers" = 0 ] || xdist+=(--dist loadscope)
-"$VENV/bin/python" -m pytest -raR --durations=15 --timeout=900 "${xdist[@]}" "${args[@]}"
+xdist=()
+[ "$workers" = 0 ] || xdist=(-n "$workers" --dist loadscope)
+"$VENV/bin/python" -m pytest -raR --durations=15 --timeout=900 ${xdist[@]+"${xdist[@]}"} "${args[@]}"
 rc=$?
 set -e
 case $rc in

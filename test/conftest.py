@@ -86,14 +86,14 @@ def _clean_dds_shared_memory():
 
 
 @pytest.fixture(scope="session")
-def colcon_ws(tmp_path_factory):
+def colcon_ws(tmp_path_factory, request):
     """One `colcon build` of msgs/ + src/ per test run (test/infra/colcon_workspace.py), shared by
     test_colcon.py and test_ros2cli.py, and by the xdist workers; a failed build fails each test that needs it
     with colcon's output."""
     import colcon_workspace as cw  # test/infra helper (on sys.path, see above)
     from afr_bench import procs
 
-    if os.environ.get("PYTEST_XDIST_WORKER"):   # the workers' basetemps share a parent
+    if hasattr(request.config, "workerinput"):   # an xdist worker: the workers' basetemps share a parent
         return cw.build_shared(tmp_path_factory.getbasetemp().parent / "colcon_shared", procs.ros_env())
     return cw.build(tmp_path_factory.mktemp("colcon"), procs.ros_env())
 

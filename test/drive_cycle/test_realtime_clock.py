@@ -98,12 +98,53 @@ def test_silence_hands_over_to_the_clock_whose_ticks_count_as_plant_steps():
     assert b.replay == Replay(15, 15, 2) and b.time_s == pytest.approx(17 * DT)
 
 
-def test_a_jump_beyond_max_unseen_is_not_replayed():
+def test_a_jump_of_max_unseen_is_replayed_and_one_more_is_not():
+    c = clock()
+    c.on_state(0, 1.0)
+    a = c.on_state(MAX_UNSEEN_STEPS + 1, 1.01)                 # exactly MAX_UNSEEN_STEPS unseen
+    assert a.replay == Replay(1, 1, MAX_UNSEEN_STEPS) and a.dropped_unseen == 0
     c = clock()
     c.on_state(0, 1.0)
     a = c.on_state(MAX_UNSEEN_STEPS + 2, 1.01)
     assert a.replay is None and a.dropped_unseen == MAX_UNSEEN_STEPS + 1
     assert a.time_s == pytest.approx(DT)
+
+
+def test_replay_periods_give_each_step_its_profile_time():
+    assert Replay(first_step=3, first_k=7, count=3).periods(DT) == [(3, 7 * DT), (4, 8 * DT), (5, 9 * DT)]
+    assert Replay(5, 5, 0).periods(DT) == []
+
+
+def test_any_state_ends_free_running_even_one_answered_already():
+    c = clock(silence_s=0.5)
+    for k in range(5):
+        c.on_state(k, 1.0)
+    assert c.on_check(2.0, plant_exists=True) is not None and c.free_running
+    assert not c.waiting_for_plant
+    assert c.on_state(3, 2.01) is None                          # late: not answered ...
+    assert not c.free_running and c.on_tick() is None           # ... but the plant clocks the node again
+
+
+def test_a_restart_while_the_clock_ran_is_answered_afresh_on_the_scenario_s_time():
+    c = clock(silence_s=0.5)
+    for k in range(10):
+        c.on_state(k, 1.0)
+    c.on_check(2.0, plant_exists=False)
+    for _ in range(3):
+        c.on_tick()
+    a = c.on_state(0, 3.0)                                      # a new plant
+    assert a.restarted_after == 9 and a.step == 0 and a.replay is None
+    assert a.time_s == pytest.approx(13 * DT)                   # 10 plant steps + 3 ticks ran the profile
+
+
+def test_waiting_for_plant_only_before_the_first_state():
+    c = clock(wait_s=0.0)
+    assert c.waiting_for_plant
+    c.on_check(0.0, plant_exists=False)                          # free-running: no longer waiting
+    assert not c.waiting_for_plant
+    c2 = clock()
+    c2.on_state(0, 0.0)
+    assert not c2.waiting_for_plant
 
 
 @pytest.mark.parametrize("key,args", [("plant_wait_s", (DT, math.nan, 0.5)), ("plant_silence_s", (DT, 1.0, -1.0)),
@@ -125,8 +166,15 @@ def test_any_arrival_order_answers_each_step_once_on_the_plant_s_time(events):
     answered.append(a.step)
     for adv, late, lag in events:
         k += adv
-        a = c.on_state(max(k - lag, 1) if late and k >= 1 else k, 0.0)   # a late state: never 0 (restart)
+        sent = max(k - lag, 1) if late and k >= 1 else k   # a late state: never 0 (that is a restart)
+        a = c.on_state(sent, 0.0)
+        prev = answered[-1]
+        assert (a is not None) == (sent > prev), (sent, prev)   # new steps always, old ones never
         if a is not None:
-            assert a.step > answered[-1] and a.restarted_after is None
+            assert a.step == sent and a.restarted_after is None
+            if sent > prev + 1:
+                assert a.replay == Replay(prev + 1, prev + 1, sent - prev - 1)
+            else:
+                assert a.replay is None
             answered.append(a.step)
             assert c.k_rt == a.step + 1 and a.time_s == pytest.approx(a.step * DT)

@@ -229,12 +229,11 @@ class DriveCycleNode(Node):
         if ans.dropped_unseen:
             log.warning(f"plant state {ans.step} after {self._answered}: {ans.dropped_unseen} steps not replayed")
         if ans.replay is not None:
-            r = ans.replay
             outputs = outputs_from_state(msg)
-            for i in range(r.count):       # keep the profile on the plant's time: one period per plant step
-                self.profile.command(r.first_step + i, (r.first_k + i) * self.dt_s, None, outputs)
-            log.warning(f"plant steps {r.first_step}..{ans.step - 1} never arrived: the profile advanced "
-                        f"over them", throttle_duration_sec=5.0)
+            for step, t_s in ans.replay.periods(self.dt_s):   # the profile stays on the plant's time
+                self.profile.command(step, t_s, None, outputs)
+            log.warning(f"plant steps {ans.replay.first_step}..{ans.step - 1} never arrived: the profile "
+                        f"advanced over them", throttle_duration_sec=5.0)
         self._answered = ans.step
         self._answer(ans.step, ans.time_s, msg)
 
@@ -243,7 +242,8 @@ class DriveCycleNode(Node):
         quiet for ``plant_silence_s`` (core/realtime_clock.py decides)."""
         if self.done:
             return
-        fr = self.clock.on_check(time.monotonic(), self.sub_state.get_publisher_count() > 0)
+        plant = self.clock.waiting_for_plant and self.sub_state.get_publisher_count() > 0
+        fr = self.clock.on_check(time.monotonic(), plant)
         if fr is None:
             return
         log = self.get_logger().info if fr.expected else self.get_logger().warning

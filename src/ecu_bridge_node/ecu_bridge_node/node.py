@@ -296,8 +296,12 @@ class EcuBridgeNode(Node):
         self.rx.join(timeout=1.0)
         self.port.close()
         if self.trace is not None:
-            self.get_logger().info(f"latency trace: {len(self.trace.rows())} marks to {self.trace.save()}"
-                                   + (f", {self.trace.overflow} beyond its capacity" if self.trace.overflow else ""))
+            try:
+                self.get_logger().info(f"latency trace: {len(self.trace.rows())} marks to {self.trace.save()}"
+                                       + (f", {self.trace.overflow} beyond its capacity" if self.trace.overflow
+                                          else ""))
+            except OSError as exc:            # an unwritable path must not stop the node's shutdown
+                self.get_logger().error(f"latency trace not written: {exc}")
 
 
 def main(argv: list[str] | None = None) -> int:

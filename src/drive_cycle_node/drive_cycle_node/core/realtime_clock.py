@@ -6,7 +6,7 @@ and the profile would run ahead of the plant by the time the plant took to start
 
 - each new plant state step k is answered once, with step = k; a repeated or older state is not answered;
 - the profile advances one control period per plant step: steps that never arrived are replayed through the
-  profile first (``Answer.replay``), at most ``MAX_UNSEEN_STEPS`` of them;
+  profile first (``Answer.replay``); a jump of more than ``MAX_UNSEEN_STEPS`` is not replayed at all;
 - step 0 after a later step, or a jump back of more than ``RESTART_BACK_STEPS``, is a restarted plant,
   answered afresh (the scenario goes on);
 - before the first state nothing is answered while a plant (a state publisher) exists; with none for
@@ -33,6 +33,10 @@ class Replay:
     first_step: int   # plant step of the first replayed period
     first_k: int      # profile period index of the first replayed period (time = k * dt_s)
     count: int
+
+    def periods(self, dt_s: float) -> list[tuple[int, float]]:
+        """(plant step, profile time [s]) of each replayed period, in order."""
+        return [(self.first_step + i, (self.first_k + i) * dt_s) for i in range(self.count)]
 
 
 @dataclass(frozen=True)
@@ -92,9 +96,14 @@ class RealtimeClock:
         self.k_rt += 1
         return ans
 
+    @property
+    def waiting_for_plant(self) -> bool:
+        """No state yet and not free-running: ``on_check`` then needs to know whether a plant exists."""
+        return self._state_t is None and not self.free_running
+
     def on_check(self, now_s: float, plant_exists: bool) -> Optional[FreeRun]:
         """Periodic check (every ~50 ms): whether the wall clock must take over; ``plant_exists``: a state
-        publisher is matched."""
+        publisher is matched (only read while ``waiting_for_plant``)."""
         if self.free_running:
             return None
         if self._state_t is None:

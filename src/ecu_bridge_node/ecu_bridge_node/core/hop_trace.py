@@ -3,7 +3,7 @@
 A bridge started with ``latency_trace:=PATH`` marks each sample as it passes its stages (``mark(event, step)``,
 CLOCK_MONOTONIC, which every process on a host shares) and writes them to PATH (.npy: rows of event, step,
 t_ns) when it closes; bench/can_loop_bench.py joins both bridges' traces with its probe's arrival times at the
-plant. Preallocated: a mark is a clock read and three stores, no allocation in the 10 ms path.
+plant. Preallocated rows: a mark is a clock read, a lock and one row store (about 1 µs), and never grows memory.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ INJ_RECEIVED = 3     # ECU_INJ for step k read from the bus
 CMD_PUBLISHED = 4    # /plant/injector_cmd step k published
 # engine_on_can (the controllers' side)
 SYNC_RECEIVED = 11   # ENG_SYNC for step k read from the bus
-SENSORS_PUBLISHED = 12   # /engine/sensors step k published to the controllers
+SENSORS_PUBLISHED = 12   # /engine/sensors and /engine/lambda step k published to the controllers
 CMD_IN = 13          # a controller's /plant/injector_cmd step k taken by the bridge
 INJ_SENT = 14        # ECU_INJ for step k written to the bus
 NAMES = {SENSORS_IN: "sensors_in", SYNC_SENT: "sync_sent", INJ_RECEIVED: "inj_received",
@@ -29,7 +29,8 @@ NAMES = {SENSORS_IN: "sensors_in", SYNC_SENT: "sync_sent", INJ_RECEIVED: "inj_re
 
 
 class HopTrace:
-    """Up to ``capacity`` marks (8 a step: 1 h at 100 Hz in 69 MB); marks beyond it are counted, not stored."""
+    """Up to ``capacity`` marks (a bridge marks 4 a step: 3 000 000 = 2 h at 100 Hz, 69 MiB, paged in as used);
+    marks beyond it are counted, not stored."""
 
     def __init__(self, path: str | Path, capacity: int = 3_000_000) -> None:
         if capacity <= 0:
