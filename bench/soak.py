@@ -1,13 +1,15 @@
 """Soak (issue 15 item 7; not a test): a long real-time run with RSS sampled every minute.
 
-Run: .venv/bin/python bench/soak.py [--minutes 60] [--controller pid] [--sample-s 60] [--minimal]
+Run: .venv/bin/python bench/soak.py [--minutes 60] [--controller pid] [--sample-s 60] [--minimal] [--rt-priority N]
 
 Full bench: plant (real time), the controller, the input node (NEDC with the vehicle, repeated back to back for
 as long as the run: a speed-trace CSV written here), catalyst and recorder, each its own process on an exclusive ROS domain (`afr-bench up`). ``--minimal``:
 plant + stoich injector + input node only (issue 16's real-time check). Prints per process the resident memory
 (VmRSS) after the warm-up (the first sample at or after 5 min, or the second sample of shorter runs) and at the end
 with the growth in %, and the plant's own figures: watchdog activations, held injector steps, missed deadlines,
-step compute p50/p99, lateness p99. The bag is deleted at the end unless --keep.
+step compute p50/p99, lateness p99. The bag is deleted at the end unless --keep. ``--rt-priority N`` runs the
+real-time path (plant, input node, controller or stoich injector) under SCHED_FIFO N (``AFR_HIL_RT_PRIORITY``,
+afr_hil_common/rt.py), as a HIL rig runs it; the recorder and catalyst stay at normal priority.
 """
 from __future__ import annotations
 
@@ -55,7 +57,10 @@ def repeated_nedc(duration_s: float, out: Path) -> Path:
     return p
 
 
-def scenario(minutes: float, controller: str, minimal: bool, out: Path) -> Path:
+RT_PATH = ("drive_cycle", "engine_plant", "stoich", "ctrl")   # the nodes between a sensor sample and its command
+
+
+def scenario(minutes: float, controller: str, minimal: bool, out: Path, rt_priority: int = 0) -> Path:
     dur = minutes * 60.0
     nodes = [
         {"name": "drive_cycle", "pkg": "drive_cycle_node", "exe": "drive_cycle_node",
@@ -78,6 +83,10 @@ def scenario(minutes: float, controller: str, minimal: bool, out: Path) -> Path:
     readers = ({"min_state_readers": 1, "min_sensors_readers": 1} if minimal
                else {"min_state_readers": 3, "min_sensors_readers": 2})   # input, recorder, catalyst / ctrl, recorder
     nodes[-1]["parameters"].update(readers)
+    if rt_priority:
+        for n in nodes:
+            if n["name"] in RT_PATH:
+                n["env"] = {"AFR_HIL_RT_PRIORITY": str(rt_priority)}
     doc = {"name": "soak", "nodes": nodes, "end": {"node": "engine_plant", "timeout_s": dur + 300,
                                                     "shutdown_timeout_s": 20}}
     p = out / "soak.yaml"
@@ -92,11 +101,14 @@ def main() -> int:
     ap.add_argument("--sample-s", type=float, default=60.0)
     ap.add_argument("--minimal", action="store_true")
     ap.add_argument("--keep", action="store_true")
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the real-time path (0 = off)")
     a = ap.parse_args()
+    if not 0 <= a.rt_priority <= 99:
+        ap.error(f"--rt-priority: {a.rt_priority} outside 0..99")
     from afr_bench import domains
 
     out = Path(tempfile.mkdtemp(prefix="soak_"))
-    sc = scenario(a.minutes, a.controller, a.minimal, out)
+    sc = scenario(a.minutes, a.controller, a.minimal, out, a.rt_priority)
     pids: dict[str, int] = {}
     samples: list[tuple[float, dict[str, int | None]]] = []
     lines: list[str] = []
@@ -134,7 +146,8 @@ def main() -> int:
                 p.wait()
         t.join(timeout=5)
     rc = p.returncode
-    print(f"soak {a.minutes:g} min ({'minimal' if a.minimal else 'full bench, ' + a.controller}), exit {rc}"
+    print(f"soak {a.minutes:g} min ({'minimal' if a.minimal else 'full bench, ' + a.controller}"
+          f"{f', SCHED_FIFO {a.rt_priority}' if a.rt_priority else ''}), exit {rc}"
           f"{', interrupted (Ctrl-C)' if interrupted else ''}, "
           f"logs {out / 'logs'}")
     if not samples:   # ended (or stopped) before the first sample

@@ -197,11 +197,11 @@ def test_socketcan_on_vcan_carries_the_bridge_frames():
 def test_realtime_priority_from_the_environment():
     """AFR_HIL_RT_PRIORITY: unset/0 = normal; not an integer or outside 1..99 = normal, said; a valid one puts
     the process under SCHED_FIFO (checked in a child process: this one keeps its scheduling), or says why not."""
-    from ecu_bridge_node.core.rt import apply_from_env
+    from afr_hil_common.rt import apply_from_env
     assert apply_from_env({}) == "" and apply_from_env({"AFR_HIL_RT_PRIORITY": "0"}) == ""
     assert "not an integer" in apply_from_env({"AFR_HIL_RT_PRIORITY": "high"})
     assert "outside 1..99" in apply_from_env({"AFR_HIL_RT_PRIORITY": "150"})
-    code = ("import os; from ecu_bridge_node.core.rt import apply_from_env; r = apply_from_env(); "
+    code = ("import os; from afr_hil_common.rt import apply_from_env; r = apply_from_env(); "
             "print(r, os.sched_getscheduler(0) == os.SCHED_FIFO)")
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, AFR_HIL_RT_PRIORITY="5"),
                          capture_output=True, text=True, timeout=30).stdout.strip()

@@ -35,6 +35,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
+from afr_hil_common.rt import apply_from_env
 from afr_hil_common.lockstep import CONTROL_DT_S, fallback_fuel_kg_s
 from afr_hil_common.ros_qos import DIAGNOSIS_QOS, LOCKSTEP_QOS, STATUS_QOS, WRITER_QOS
 from afr_hil_common.sensors import sensors_from_wire
@@ -395,7 +396,10 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rt = apply_from_env()        # before rclpy starts its threads: they inherit the policy
     rclpy.init(args=argv if argv is not None else sys.argv)
+    if rt:
+        rclpy.logging.get_logger("afr_controller").info(f"scheduling: {rt}")
     node = hot = None
     try:   # a signal may shut the context down at any point from here, start-up included (then rclpy calls raise)
         node = AfrControllerNode()

@@ -39,6 +39,7 @@ import rclpy.executors
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
+from afr_hil_common.rt import apply_from_env
 from afr_hil_common.ros_qos import LOCKSTEP_QOS, WRITER_QOS
 from afr_hil_spin import HotLoop, stopped_by_shutdown
 from afr_hil_msgs.msg import EngineState, LoadCommand, ThrottleCommand, VehicleState
@@ -273,7 +274,10 @@ class DriveCycleNode(Node):
 
 
 def main(args=None) -> int:
+    rt = apply_from_env()        # before rclpy starts its threads: they inherit the policy
     rclpy.init(args=args)
+    if rt:
+        rclpy.logging.get_logger("drive_cycle_node").info(f"scheduling: {rt}")
     node = None
     hot = None
     rc = 0

@@ -20,7 +20,7 @@ import tty
 from pathlib import Path
 
 from .core.argv import own_args
-from .core.rt import apply_from_env
+from afr_hil_common.rt import apply_from_env
 
 HEAD, TAIL = 0xAA, 0xBB
 MIN_FRAME = 11            # 0xAA + 4 + 1 + 4 + 0 data + 0xBB

@@ -46,7 +46,7 @@ from .core.codec import Decoded, FrameDecoder
 from .core.database import ECU_FRAMES, ENGINE_FRAMES, frame_specs, load_database
 from .core.samples import (KIND_NAMES, EngineFrameSender, EngineSample, InjectorFrameSender, InjectorSample,
                            SensorAssembler, injector_from_frame)
-from .core.rt import apply_from_env
+from afr_hil_common.rt import apply_from_env
 from .core.supervision import FrameSupervisor
 
 DIRECTIONS = ("engine_on_can", "ecu_on_can")

@@ -25,7 +25,7 @@ from afr_hil_common.units import kg_s_to_g_s
 
 from .can_io import CanPort
 from .core.argv import own_args
-from .core.rt import apply_from_env
+from afr_hil_common.rt import apply_from_env
 from .core.codec import Decoded, FrameDecoder
 from .core.database import ENGINE_FRAMES, load_database
 from .core.samples import EngineSample, InjectorFrameSender, InjectorSample, SensorAssembler

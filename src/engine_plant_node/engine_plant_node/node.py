@@ -25,6 +25,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
+from afr_hil_common.rt import apply_from_env
 from afr_hil_common.lockstep import CONTROL_RATE_HZ, INJECTOR_TIMEOUT_S, REPUBLISH_S, fallback_fuel_kg_s
 from afr_hil_common.ros_qos import FAULT_EVENTS_QOS, LOCKSTEP_QOS, STATUS_QOS, WRITER_QOS
 from afr_hil_common.sensors import sensors_to_wire
@@ -679,7 +680,10 @@ class EnginePlantNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    rt = apply_from_env()        # before rclpy starts its threads: they inherit the policy
     rclpy.init(args=sys.argv if argv is None else argv)
+    if rt:
+        rclpy.logging.get_logger("engine_plant").info(f"scheduling: {rt}")
     node = None
     summarised = False   # a signal during flush_writers must not log the summary a second time
     try:

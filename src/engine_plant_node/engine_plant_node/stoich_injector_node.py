@@ -31,6 +31,7 @@ import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
+from afr_hil_common.rt import apply_from_env
 from afr_hil_common.ros_qos import LOCKSTEP_QOS   # reliable, keep-last 100 (ARCHITECTURE.md "QoS")
 from afr_hil_msgs.msg import EcuSensors, InjectorCommand
 from afr_hil_common.fuel import AFR_STOICH_GASOLINE
@@ -122,7 +123,10 @@ class StoichInjectorNode(Node):
 
 
 def main(args=None) -> int:
+    rt = apply_from_env()        # before rclpy starts its threads: they inherit the policy
     rclpy.init(args=args)
+    if rt:
+        rclpy.logging.get_logger("stoich_injector").info(f"scheduling: {rt}")
     try:
         node = StoichInjectorNode()
     except ValueError as exc:

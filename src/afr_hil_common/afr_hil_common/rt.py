@@ -1,7 +1,9 @@
-"""Real-time scheduling for the CAN path (a HIL rig runs its bridge at real-time priority): ``AFR_HIL_RT_PRIORITY``
+"""Real-time scheduling (a HIL rig runs its real-time processes at real-time priority): ``AFR_HIL_RT_PRIORITY``
 = 1..99 puts the process under SCHED_FIFO at that priority before it starts any thread (threads inherit it), so
 that a loaded machine does not delay the 10 ms sensor-to-injector path; unset or 0 = normal scheduling. Needs
-CAP_SYS_NICE (root); without it the process runs normally and says why."""
+CAP_SYS_NICE (root); without it the process runs normally and says why. Read by the CAN bridge, the CAN link,
+the virtual ECU, and, in real time, the plant, the stoich injector, the controller and the input node (they wait
+in the executor between steps, never spin, so a FIFO priority cannot starve the machine)."""
 from __future__ import annotations
 
 import os
