@@ -1,6 +1,8 @@
 """The ECU bridge against the same runs without it (issue 14 "Done when"; not a test: real-time runs, minutes).
 
 Run: .venv/bin/python bench/can_loop_bench.py [--cycle-s 195] [--hil-s 40] [--skip-loop] [--skip-hil]
+     [--rt-path N]   (also the plant, input node and controllers under SCHED_FIFO N, in both runs; the scenarios
+                      ship with it on the CAN processes only)
 
 1. Back to back, ECE-15 in real time (scenarios/can_loop_ece15.yaml: plant -> ecu_on_can -> CAN link ->
    engine_on_can -> PID, fuzzy PID after the live swap at step 7000) against the same nodes without the bridges
@@ -181,7 +183,17 @@ def main() -> int:
     ap.add_argument("--hil-s", type=float, default=40.0, help="5.3.3 step test seconds (40 = all)")
     ap.add_argument("--skip-loop", action="store_true")
     ap.add_argument("--skip-hil", action="store_true")
+    ap.add_argument("--rt-path", type=int, default=0, help="SCHED_FIFO priority of plant, input node, controllers")
     a = ap.parse_args()
+
+    if a.rt_path:   # the probe too: at normal priority it is starved by the FIFO path and stamps arrivals late
+        from afr_hil_common.rt import apply_from_env
+        print(f"bench process (probe): {apply_from_env({'AFR_HIL_RT_PRIORITY': str(a.rt_path)}) or 'normal'}")
+
+    def rt_path(n):
+        for name in ("engine_plant", "drive_cycle", "pid_ctrl", "fuzzy_ctrl"):
+            if a.rt_path and name in n:
+                n[name].setdefault("env", {})["AFR_HIL_RT_PRIORITY"] = str(a.rt_path)
     from afr_bench import domains
     from ecu_bridge_node.core.database import bus_load
 
@@ -195,6 +207,7 @@ def main() -> int:
 
         def edit(n):
             n["engine_plant"]["parameters"]["duration_s"] = a.cycle_s
+            rt_path(n)
             for b, t in zip(("hil_bridge", "ecu_bridge"), traces):
                 if b in n:
                     n[b]["parameters"]["latency_trace"] = str(t)
@@ -221,6 +234,7 @@ def main() -> int:
 
         def edit_hil(n):
             n["engine_plant"]["parameters"]["duration_s"] = a.hil_s
+            rt_path(n)
         res = {}
         for bridged in (False, True):
             path = scenario("can_hil_step.yaml", bridged, edit_hil, out, extra_nodes=[pid])
