@@ -15,6 +15,7 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-cantools-pip</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-crccheck-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
 

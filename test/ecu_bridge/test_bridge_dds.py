@@ -33,10 +33,12 @@ AFR_BENCH = [sys.executable, "-m", "afr_bench.cli"]
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
-def _scenario(tmp_path: Path, name: str, edit) -> Path:
+def _scenario(tmp_path: Path, name: str, edit, end: dict | None = None) -> Path:
     doc = yaml.safe_load((REPO / "scenarios" / name).read_text())
     nodes = {n["name"]: n for n in doc["nodes"]}
     edit(nodes)
+    if end is not None:
+        doc["end"] = end
     path = tmp_path / name
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -63,9 +65,12 @@ def test_hil_direction_with_the_can_only_virtual_ecu(tmp_path, ros_env):
     def edit(n):
         n["engine_plant"]["parameters"]["duration_s"] = 10.0
         n["hil_bridge"]["parameters"]["can_log"] = ""
-    sc = _scenario(tmp_path, "can_hil_step.yaml", edit)
+    # the run ends with the plant's 10 s, however long its start takes (a 17-s wall cap cut it at 617 steps
+    # in a fresh clone's suite on 2 workers: the plant had started ~11 s after the scenario)
+    sc = _scenario(tmp_path, "can_hil_step.yaml", edit,
+                   end={"node": "engine_plant", "timeout_s": 80, "shutdown_timeout_s": 10})
     run = tmp_path / "run"
-    out = _finish(_up(sc, run, ros_env, 17.0), 90)
+    out = _finish(_up(sc, run, ros_env, 80.0), 120)
     summary = json.loads(re.search(r"virtual_ecu summary (\{.*\})", out).group(1))
     assert summary["rclpy_loaded"] is False and summary["rejected"] == {}, summary
     st = topic_arrays(run / "bag", "/engine/state", ["step", "time_s", "lambda_cylinder"])
