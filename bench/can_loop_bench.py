@@ -121,8 +121,28 @@ HOPS = (  # (from, to): probe stages are "probe_sensors" / "probe_cmd", the rest
 )
 
 
+def hop_table(stages: dict, skip_steps: int = 100):
+    """Each hop's (name, p50, p99, max) [ms] over the steps every stage saw from ``skip_steps`` on, and the
+    same for their sum; ``stages``: stage (a HOPS key) -> {step: t_ns}. None if a stage or the steps are missing
+    (the reason as the second value)."""
+    missing = {x for a, b, _ in HOPS for x in (a, b)} - set(stages)
+    if missing:
+        return None, f"no marks for {sorted(ht.NAMES.get(x, str(x)) for x in missing)}"
+    steps = sorted(k for k in set.intersection(*(set(v) for v in stages.values())) if k >= skip_steps)
+    if not steps:
+        return None, "no step after the settled start was seen by every stage"
+    rows, total = [], np.zeros(len(steps))
+    for a, b, name in HOPS:
+        d = np.array([stages[b][k] - stages[a][k] for k in steps]) * 1e-6
+        total += d
+        rows.append((name, float(np.percentile(d, 50)), float(np.percentile(d, 99)), float(d.max())))
+    rows.append(("sum (= sensors to injector at the probe)", float(np.percentile(total, 50)),
+                 float(np.percentile(total, 99)), float(total.max())))
+    return rows, len(steps)
+
+
 def per_hop(probe, traces: list[Path], skip_steps: int = 100) -> None:
-    """Each hop's p50 / p99 [ms] over the steps every stage saw (from the settled start on)."""
+    """Print each hop's p50 / p99 [ms] over the steps every stage saw (from the settled start on)."""
     stages: dict = {"probe_sensors": probe.sens, "probe_cmd": probe.cmd}
     for path in traces:
         if not path.is_file():
@@ -133,24 +153,14 @@ def per_hop(probe, traces: list[Path], skip_steps: int = 100) -> None:
             t = ht.first_times(rows, ev)
             if t:
                 stages[ev] = t
-    missing = {x for a, b, _ in HOPS for x in (a, b)} - set(stages)
-    if missing:
-        print(f"  per hop: no marks for {sorted(ht.NAMES.get(x, str(x)) for x in missing)}: not shown")
+    rows, n = hop_table(stages, skip_steps)
+    if rows is None:
+        print(f"  per hop: {n}: not shown")
         return
-    steps = sorted(set.intersection(*(set(v) for v in stages.values())))
-    steps = [k for k in steps if k >= skip_steps]
-    if not steps:
-        print("  per hop: no step after the settled start was seen by every stage: not shown")
-        return
-    print(f"  per hop, through CAN ({len(steps)} steps seen by every stage) [ms]:")
+    print(f"  per hop, through CAN ({n} steps seen by every stage) [ms]:")
     print(f"    {'hop':<66}{'p50':>7}{'p99':>7}{'max':>7}")
-    total = np.zeros(len(steps))
-    for a, b, name in HOPS:
-        d = np.array([stages[b][k] - stages[a][k] for k in steps]) * 1e-6
-        total += d
-        print(f"    {name:<66}{np.percentile(d, 50):>7.2f}{np.percentile(d, 99):>7.2f}{d.max():>7.2f}")
-    print(f"    {'sum (= sensors to injector at the probe)':<66}{np.percentile(total, 50):>7.2f}"
-          f"{np.percentile(total, 99):>7.2f}{total.max():>7.2f}")
+    for name, p50, p99, mx in rows:
+        print(f"    {name:<66}{p50:>7.2f}{p99:>7.2f}{mx:>7.2f}")
 
 
 def metrics(bag: Path, t_start_s: float, t_disturbance_s: float | None = None):

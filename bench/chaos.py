@@ -63,6 +63,7 @@ class Kill:
     at_s: float                          # drawn simulated time [s]
     kill_step: int | None = None         # plant step (from /clock) when SIGKILL was sent
     restart_wall_s: float | None = None  # kill -> restarted node ready [s of wall time]
+    back_step: int | None = None         # plant step (from /clock) when the restarted node was ready
     recovery_step: int | None = None
     lambda_out: int | None = None        # steps outside LAMBDA_BAND in [kill_step, recovery_step + tail]
     lambda_out_back: int | None = None   # controller: of those, the steps from recovery_step on (its share)
@@ -339,6 +340,7 @@ def run(seed: int, sim_s: float, out: Path, kills: list[str], controller: str = 
                     ended = f"{k.node} restart failed"
                     break
                 k.restart_wall_s = round(time.monotonic() - t_kill, 2)
+                k.back_step = monitor.step
                 # the node is up; its recovery (grant back, first output) follows within about a second of wall
                 not_before = monitor.step + RECOVERY_SPACING_STEPS
                 if k.node == "recorder":   # the crashed part, repaired, read by every reader (while the run goes on)
@@ -529,6 +531,8 @@ def analyse(res: ChaosResult, bag: Path, base_bag: Path | None = None) -> None:
             g = rec_gaps[id(k)]
             k.lost_steps = g[1] - g[0] + 1
             k.recovery_step = g[1] + 1
+        elif k.node == "recorder":   # no gap: the writers' transient-local history covered the recorder's absence
+            k.recovery_step = k.back_step
         elif k.node == "controller":
             applied = ("command", "unrecorded")
             silent = [j for j in range(ks, res.final_step) if fuel.get(j) not in (None, *applied)]

@@ -15,10 +15,11 @@ Success (the issue's done-when, docs/CHAOS.md):
 - the bag: steps are missing only at the recorder's crash; the crashed part, reindexed, is lossless up to the
   crash and reads through rosbags Reader + AnyReader + mcap; the restarted recorder continued in a new split of
   the same bag, which reads through all of them at the end.
+- every command the plant applied is in the bag ("unrecorded cmds" 0): the per-step writers keep 20 s of
+  transient-local history, so a recorder matching a restarted controller or input node late still records its
+  first messages (the restarted recorder's own crash gap is filled as far as the history reaches).
 Open, outside the files of this item (docs/CHAOS.md "Open"), reported by the chaos run and allowed here (only
-these): a restarted publisher's (controller, input node) first messages can miss the bag (the recorder matches it
-up to ~1.5 s after the plant does; the writers are volatile): "unrecorded cmds"; and the steps the plant's
-watchdog fuels while a killed controller is away (its MAF-based stoichiometric fuel leaves lambda out of the band in
+this): the steps the plant's watchdog fuels while a killed controller is away (its MAF-based stoichiometric fuel leaves lambda out of the band in
 transients; how long depends on how fast the restarted node is discovered). A restarted controller continues from
 the watchdog's fuel (test_restarted_controller_takes_grant_back_bumplessly).
 """
@@ -39,11 +40,9 @@ DDS = [pytest.mark.slow, pytest.mark.dds]
 
 
 def _open(failure: str) -> bool:
-    """The two open items of docs/CHAOS.md: a restarted publisher's first messages missing from the bag, and the
-    lambda excursions after the controller's kill, while the plant's watchdog fuels."""
-    return ("applied commands missing from the bag" in failure
-            or "command(s) the plant applied are missing" in failure
-            or (failure.startswith("kill of controller:") and "lambda outside" in failure)
+    """The open item of docs/CHAOS.md: the lambda excursions after the controller's kill, while the plant's
+    watchdog fuels."""
+    return ((failure.startswith("kill of controller:") and "lambda outside" in failure)
             or ("caused by" in failure and "lambda outside" in failure))
 
 
@@ -100,7 +99,11 @@ def test_chaos_nedc_completes_and_recovers(result):
         assert by[name].lambda_out == 0, table
     # the bag: losses only at the recorder crash, the crashed part lossless and readable, continued in a split
     rec = by["recorder"]
-    assert res.lost_outside_recorder == 0 and res.lost_steps == rec.lost_steps > 0, table
+    assert res.lost_outside_recorder == 0 and res.lost_steps == rec.lost_steps, table
+    assert res.unrecorded_cmds == 0, table
+    # (how many of the crash gap's steps the writers' 2000-step history fills depends on how fast the restarted
+    # recorder is up and discovered: a fresh clone's suite on 2 workers lost 80 and 27 steps, a quiet machine 0;
+    # test/bag/test_record_late_join.py checks the filling itself)
     assert rec.prefix_lossless is True and rec.readable is True, table
     assert res.final_readable is True
     files = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"][

@@ -254,8 +254,10 @@ def test_topic_echo_once_gets_every_topic(ros2, bench):
     topics = {t: ty for t, ty in typestore.BENCH_TOPICS.items() if t != "/clock"}
     runs = {}
     for topic, typename in topics.items():   # all at once: each waits for discovery and one message
+        # latched topics: their last sample; per-step ones volatile (their writers' 20 s of history is for a
+        # late recorder, and echo would otherwise print its oldest sample)
         qos = (["--qos-reliability", "reliable", "--qos-durability", "transient_local"]
-               if topic in typestore.TRANSIENT_LOCAL_TOPICS else [])
+               if topic in typestore.TRANSIENT_LOCAL_TOPICS else ["--qos-durability", "volatile"])
         # --no-lost-messages: a late reader's "message was lost" report is about its own queue, not the bench
         runs[topic] = subprocess.Popen([ros2, "topic", "echo", "--once", *SPIN, "--timeout", "40", *qos,
                                         "--no-lost-messages",

@@ -13,6 +13,12 @@ WRITER_DEPTH = 2000              # writers of per-step topics: 20 s at 100 Hz, s
 MONITOR_READER_DEPTH = 10000     # readers that do not gate the lockstep (recorder, catalyst)
 STATUS_DEPTH = 1                 # /controller/status (transient local: the newest state per controller)
 
+# Latched topics: their readers want the writers' newest samples on joining (status, grant, event logs). The
+# per-step writers are transient-local too, but only for a recorder that joins late (its history fills the gap);
+# a viewer or a controller joining late reads them volatile (live samples only).
+LATCHED_TOPICS = frozenset({"/controller/status", "/plant/injector_grant", "/plant/fault_events",
+                            "/controller/diagnosis"})
+
 # Lockstep timing (wall clock) [s].
 FIRST_ANSWER_TIMEOUT_S = 10.0    # wait for a controller's very first injector command
 INJECTOR_TIMEOUT_S = 0.25        # default wait for the injector command of a step before holding the last one

@@ -32,7 +32,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
 from afr_hil_common.rt import apply_from_env
-from afr_hil_common.ros_qos import LOCKSTEP_QOS   # reliable, keep-last 100 (ARCHITECTURE.md "QoS")
+from afr_hil_common.ros_qos import LOCKSTEP_QOS, WRITER_QOS   # ARCHITECTURE.md "QoS"
 from afr_hil_msgs.msg import EcuSensors, InjectorCommand
 from afr_hil_common.fuel import AFR_STOICH_GASOLINE
 from afr_hil_spin import HotLoop, stopped_by_shutdown
@@ -69,7 +69,7 @@ class StoichInjectorNode(Node):
             raise ValueError(reason)
         self._afr_target = float(self.get_parameter("afr_target").value)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._pub = self.create_publisher(InjectorCommand, "/plant/injector_cmd", LOCKSTEP_QOS)
+        self._pub = self.create_publisher(InjectorCommand, "/plant/injector_cmd", WRITER_QOS)
         self._sub = self.create_subscription(EcuSensors, "/engine/sensors", self._on_sensors, LOCKSTEP_QOS)
         self.answered = 0
         self.bad_inputs = 0

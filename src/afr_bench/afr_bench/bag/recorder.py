@@ -14,6 +14,14 @@ Offered QoS (as ``ros2 bag record``): at a topic's first message the QoS of ever
 record in every file's channel and in metadata.yaml; a publisher that appears later (a node started mid-run)
 has its messages recorded but is not added to the list (as rosbag2_transport/src/rosbag2_transport/recorder.cpp).
 
+Requested QoS (``afr_hil_common.qos_rules``): per topic the contract (reliable but /clock; transient-local for the latched
+topics), weakened to what the publishers on the graph offer; checked every second, and a subscription a new
+publisher cannot match is replaced by a weaker one (the old one is drained until the new one has matched). The
+bench's per-step writers keep 20 s of transient-local history: when a publisher the recorder has not seen
+appears (and when the recorder starts), a temporary transient-local reader on that topic gets the samples it
+missed (``catch_up``). Samples received twice are written once (``seen.SeenSamples``; counted as
+``duplicates_dropped`` in the report).
+
 Crash safety: see writer.py (write-through records, chunk closed every ``--flush-interval-s``); after a
 SIGKILL run ``afr-bench reindex <bag>``. ``--append`` then continues that (repaired) bag in a new split file (a
 recorder restarted mid-run, bench/chaos.py); its ``recording.json`` covers the whole bag, so the steps lost
@@ -30,11 +38,15 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+from afr_hil_common.lockstep import WRITER_DEPTH
+from afr_hil_common.qos_rules import Offer, Request, adapt, step_down
 from afr_hil_spin.argv import split_command_line
 
 from . import gaps
 from . import metadata as md
 from . import typestore as ts
+from .catch_up import CatchUp
+from .seen import SeenSamples
 from .writer import COMPRESSIONS, BagWriter, WriterOptions
 
 
@@ -95,39 +107,134 @@ def whole_bag_report(files: list[Path]) -> dict:
     return tracker.report()
 
 
+def _take(sub):
+    """The next (raw bytes, message info) a subscription holds, or None."""
+    with sub.handle:
+        return sub.handle.take_message(sub.msg_type, True)
+
+
 class Recorder:
     """The rclpy node part. ``spin()`` until stopped; ``finish()`` closes the bag and returns the gap report."""
 
     def __init__(self, writer: BagWriter, topics: dict[str, str], use_sim_time: bool = False,
-                 node_name: str = "afr_bench_recorder", queue_depth: int = 10000) -> None:
+                 node_name: str = "afr_bench_recorder", queue_depth: int = 10000,
+                 qos_check_s: float = 1.0) -> None:
         import rclpy
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         self.rclpy = rclpy
         self.writer = writer
         self.topics = topics
         self.tracker = gaps.StepTracker()
+        self.seen = SeenSamples()
         self.node = Node(node_name, parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.use_sim_time = use_sim_time
-        self._subs: list = []
+        self.queue_depth = int(queue_depth)
+        self.qos_check_s = float(qos_check_s)
+        self._next_qos_check = 0.0
+        self._subs: list = []           # [sub, topic, typ, request], the ones taken from
+        self._retiring: list = []       # [old sub, its replacement, since, publishers then]: drained until matched
+        self.catch_up = CatchUp()
+        self._catch_up_subs: dict[str, list] = {}   # topic -> its open transient-local reader (also in _subs)
         self.received = 0
+        self.appending = bool(writer.previous_files)
+        self._live_topics: set[str] = set()   # topics that got a sample in this session
+        if self.appending:              # the writers' history repeats what the bag holds
+            n = len(self.seen.load_bag_tail(writer.previous_files,
+                                            exact_topics=frozenset(topics) - ts.HISTORY_TOPICS))
+            print(f"[record] appending: the bag's last {self.seen.window_ns / 1e9:g} s of {n} topics loaded "
+                  "(samples it holds are not written again)", flush=True)
         for name, typ in topics.items():
-            cls = ts.rclpy_class(typ)
-            # Reliable (bench contract); /clock best effort (matches any publisher); latched topics
-            # transient-local so the last status is recorded even if published before us.
-            # Depth: the DDS reader acknowledges a sample when it lands in its history (middleware thread), not
-            # when Python takes it, so a deep reader history absorbs stalls of this process (GC, CPU contention,
-            # chunk compression) -- with the contract's depth 100 a 0.5-1 s stall overwrote unread samples.
-            qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=queue_depth,
-                reliability=ReliabilityPolicy.BEST_EFFORT if name == "/clock" else ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL if name in ts.TRANSIENT_LOCAL_TOPICS
-                else DurabilityPolicy.VOLATILE)
             writer.add_topic(name, typ)
-            sub = self.node.create_subscription(cls, name, functools.partial(self._on_msg, name, typ), qos, raw=True)
-            self._subs.append((sub, name, typ))
+            self._subs.append(self._subscribe(name, typ, adapt(self._contract(name), self._offers(name))))
+
+    @staticmethod
+    def _contract(topic: str) -> Request:
+        """/clock best effort (matches any publisher); the others reliable; transient-local for the latched
+        topics (the last status). The per-step topics' history is read by the catch-up readers only."""
+        return Request(reliable=topic != "/clock", transient_local=topic in ts.TRANSIENT_LOCAL_TOPICS)
+
+    def _publishers(self, topic: str) -> list:
+        try:
+            return self.node.get_publishers_info_by_topic(topic)
+        except Exception:  # graph query failed (context closing): no change
+            return []
+
+    def _offers(self, topic: str) -> list[Offer]:
+        from afr_hil_common.ros_qos import offer_of   # imports rclpy: not at module level
+        return [offer_of(i) for i in self._publishers(topic)]
+
+    def _subscribe(self, name: str, typ: str, req: Request, depth: int | None = None) -> list:
+        from afr_hil_common.ros_qos import reader_qos
+        # Depth: the DDS reader acknowledges a sample when it lands in its history (middleware thread), not
+        # when Python takes it, so a deep reader history absorbs stalls of this process (GC, CPU contention,
+        # chunk compression) -- with the contract's depth 100 a 0.5-1 s stall overwrote unread samples.
+        qos = reader_qos(req, self.queue_depth if depth is None else depth)
+        sub = self.node.create_subscription(ts.rclpy_class(typ), name, functools.partial(self._on_msg, name, typ),
+                                            qos, raw=True)
+        return [sub, name, typ, req]
+
+    def _check_qos(self, now: float) -> None:
+        """Replace a subscription that a publisher cannot match; retire replaced ones once their successor has
+        matched every publisher (or after 10 s). Open and close the catch-up readers of the per-step topics."""
+        from afr_hil_common.ros_qos import offer_of
+        catching = {id(e[0]) for e in self._catch_up_subs.values()}
+        pending = {id(x) for r in self._retiring for x in r[:2]}   # replaced, or replacing and not yet matched
+        for entry in list(self._subs):
+            sub, name, typ, req = entry
+            if id(sub) in catching or id(sub) in pending:
+                continue
+            offers = self._offers(name)
+            weaker = step_down(req, offers)
+            if weaker is None:
+                continue
+            new = self._subscribe(name, typ, weaker)
+            self._subs.append(new)
+            self._retiring.append([sub, new[0], now, len(offers)])
+            print(f"[record] {name}: a publisher offers less than {req.describe()}; now also subscribed "
+                  f"{weaker.describe()} (samples a late reader misses from it are not in the bag)", flush=True)
+        for r in list(self._retiring):
+            old, new_sub, since, n_pubs = r
+            if new_sub.handle.get_publisher_count() >= n_pubs or now - since > 10.0:
+                self._retire(old)
+                self._retiring.remove(r)
+        opened = []
+        for name, typ in self.topics.items():
+            # armed once the topic is live: a plant that has not published step 0 yet is still counting its
+            # readers (min_state_readers), and a catch-up reader must not stand in for a missing peer
+            if name not in ts.HISTORY_TOPICS or not (self.appending or name in self._live_topics):
+                continue
+            infos = self._publishers(name)
+            offers = [offer_of(i) for i in infos]
+            ids = [tuple(i.endpoint_gid) for i in infos]
+            if self.catch_up.on_graph(name, now, ids, bool(offers) and all(o.transient_local and o.reliable
+                                                                            for o in offers)):
+                entry = self._subscribe(name, typ, Request(reliable=True, transient_local=True),
+                                        depth=max(self.queue_depth, WRITER_DEPTH * (len(infos) + 1)))
+                self._subs.append(entry)
+                self._catch_up_subs[name] = entry
+                opened.append(name)
+        if opened:
+            print(f"[record] new publisher(s) on {', '.join(opened)}: reading their writers' history", flush=True)
+        for name, entry in list(self._catch_up_subs.items()):
+            if self.catch_up.on_match_count(name, now, entry[0].handle.get_publisher_count()):
+                self._retire(entry[0])
+                del self._catch_up_subs[name]
+
+    def _retire(self, sub) -> None:
+        """Take what ``sub`` still holds, then destroy it."""
+        self._drain(sub)
+        self._subs = [e for e in self._subs if e[0] is not sub]
+        self.node.destroy_subscription(sub)
+
+    def _drain(self, sub) -> None:
+        entry = next((e for e in self._subs if e[0] is sub), None)
+        while entry is not None:
+            got = _take(sub)
+            if got is None:
+                return
+            self._on_msg(entry[1], entry[2], *got)
 
     def _offer_publishers_qos(self, topic: str) -> None:
         """Before the topic is created in the bag: its QoS list = the publishers matched now (rosbag2's rule)."""
@@ -145,13 +252,16 @@ class Recorder:
             self.writer.set_offered_qos(topic, profiles)
 
     def _on_msg(self, topic: str, typ: str, data: bytes, info) -> None:
-        if not self.writer.is_created(topic):
-            self._offer_publishers_qos(topic)
         if self.use_sim_time:
             log_ns = self.node.get_clock().now().nanoseconds
         else:
             log_ns = int(info.get("received_timestamp") or 0) or time.time_ns()
         pub_ns = int(info.get("source_timestamp") or 0) or log_ns
+        if not self.seen.add(topic, pub_ns, data):   # history repeating the bag, or two subscriptions overlapping
+            return
+        self._live_topics.add(topic)
+        if not self.writer.is_created(topic):
+            self._offer_publishers_qos(topic)
         self.writer.write(topic, data, log_ns, pub_ns)
         self.received += 1
         try:
@@ -170,17 +280,23 @@ class Recorder:
         reader may still hold queued samples.
         """
         from afr_hil_spin import stopped_by_shutdown
-        subs = self._subs
         t_end = time.monotonic() + duration_s if duration_s > 0 else None
         draining_since = None
         last_msg = time.monotonic()
         while True:
             n = 0
-            for sub, topic, typ in subs:
+            if time.monotonic() >= self._next_qos_check:
+                try:
+                    self._check_qos(time.monotonic())
+                except Exception as exc:   # a graph query or a subscription change must not stop the recording
+                    if stopped_by_shutdown(exc, self.node.context):
+                        return
+                    print(f"[record] QoS check failed ({exc!r}); recording goes on", flush=True)
+                self._next_qos_check = time.monotonic() + self.qos_check_s
+            for sub, topic, typ, _req in list(self._subs):
                 for _ in range(1000):  # bounded so one busy topic cannot starve the others
                     try:
-                        with sub.handle:
-                            got = sub.handle.take_message(sub.msg_type, True)
+                        got = _take(sub)
                     except Exception as exc:  # the context shut down (by a caller: signals are ours) ends it
                         if stopped_by_shutdown(exc, self.node.context):
                             return
@@ -207,6 +323,8 @@ class Recorder:
         rep = self.tracker.report()
         rep["bag"] = str(self.writer.dir)
         rep["received_messages"] = self.received
+        rep["duplicates_dropped"] = self.seen.dropped
+        rep["duplicates_in_appended_bag"] = self.seen.dropped_in_bag
         for topic in self.topics:   # topics that got no message are listed with their publishers' QoS too
             if not self.writer.is_created(topic):
                 self._offer_publishers_qos(topic)
@@ -214,6 +332,8 @@ class Recorder:
         if self.writer.previous_files:   # appended: the report covers every file (the crash gap included)
             whole = whole_bag_report([self.writer.dir / f.path for f in self.writer.files])
             whole.update(bag=rep["bag"], received_messages=rep["received_messages"], appended=True,
+                         duplicates_dropped=rep["duplicates_dropped"],
+                         duplicates_in_appended_bag=rep["duplicates_in_appended_bag"],
                          session={k: rep[k] for k in ("lossless", "union_first_step", "union_last_step")})
             rep = whole
         gaps.write_sidecar(self.writer.dir, rep)

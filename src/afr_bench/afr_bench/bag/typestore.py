@@ -18,6 +18,7 @@ import struct
 import sys
 from pathlib import Path
 
+from afr_hil_common.lockstep import LATCHED_TOPICS
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 MSG_PKG = "afr_hil_msgs"
@@ -39,9 +40,12 @@ BENCH_TOPICS: dict[str, str] = {
     "/plant/fault_events": "afr_hil_msgs/msg/FaultEvent",
     "/controller/diagnosis": "afr_hil_msgs/msg/DiagnosisStatus",
 }
-# Topics with a latched (transient-local) publisher in the contract.
-TRANSIENT_LOCAL_TOPICS = frozenset({"/controller/status", "/plant/injector_grant", "/plant/fault_events",
-                                    "/controller/diagnosis"})
+# Topics with a latched (transient-local) publisher in the contract, read transient-local by every reader.
+TRANSIENT_LOCAL_TOPICS = LATCHED_TOPICS
+# Every bench topic is written transient-local (afr_hil_common.ros_qos.WRITER_QOS, /clock included); the per-step
+# topics' 20 s of history is what the recorder reads when a publisher is new to it (bag/catch_up.py). /clock is
+# read best effort (a replay's /clock publisher may be best effort), so without history.
+HISTORY_TOPICS = frozenset(BENCH_TOPICS) - {"/clock"} - TRANSIENT_LOCAL_TOPICS
 # Event topics: their ``step`` says when something happened, not "one message per step" (no loss detection)
 EVENT_TOPICS = frozenset({"/plant/fault_events", "/controller/diagnosis"})
 LOCKSTEP_INPUT_TOPICS = ("/plant/throttle_cmd", "/plant/load_cmd")
