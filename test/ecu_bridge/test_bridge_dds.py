@@ -99,11 +99,12 @@ def test_back_to_back_loop_live_swap_and_cut_link(tmp_path, ros_env):
         n["swap"]["cmd"][n["swap"]["cmd"].index("--at-step") + 1] = "300"
         for b in ("hil_bridge", "ecu_bridge"):
             n[b]["parameters"]["can_log"] = ""
-    sc = _scenario(tmp_path, "can_loop_ece15.yaml", edit)
+    # the run ends with the plant's 21 s, however long its start takes (a 34-s wall cap was the plant's run plus
+    # ~10.5 s of start in a fresh clone's suite; 28 s had ended it 94 steps short of the last check's 300)
+    sc = _scenario(tmp_path, "can_loop_ece15.yaml", edit,
+                   end={"node": "engine_plant", "timeout_s": 90, "shutdown_timeout_s": 10})
     run = tmp_path / "run"
-    # 34 s of wall time: the plant's 21 s run plus its start (~10.5 s in a fresh clone's suite, where 28 s ended
-    # the run 94 steps short of the 300 after the restore that the last check needs)
-    p = _up(sc, run, ros_env, 34.0)
+    p = _up(sc, run, ros_env, 90.0)
     pid_file = run / "can" / "pid"
     deadline = time.monotonic() + 30
     while not pid_file.exists() and time.monotonic() < deadline:
@@ -122,7 +123,7 @@ def test_back_to_back_loop_live_swap_and_cut_link(tmp_path, ros_env):
     os.kill(link_pid, signal.SIGUSR1)
     time.sleep(3.0)
     os.kill(link_pid, signal.SIGUSR2)
-    out = _finish(p, 120)
+    out = _finish(p, 150)
     assert "switched" in out and "/fuzzy_ctrl" in out
     st = topic_arrays(run / "bag", "/engine/state", ["step", "lambda_cylinder"])
     cmd = topic_arrays(run / "bag", "/plant/injector_cmd", ["step", "controller_name"])

@@ -4,16 +4,19 @@ reads back, and socketcan on a vcan where the kernel has one.
 
 Success means: frames cross between processes unchanged and in order; garbage bytes never become frames; a cut
 bus carries nothing and a restored one carries again; a port whose link died reconnects by itself (back-off)
-once a link is back at the same path; the logs hold every frame sent and received with its ID and data."""
+once a link is back at the same path; a port that stops reading loses whole frames, never its bus (a
+frame cut short on the link is a malformed frame, not a lost adapter); the logs hold every frame sent and received with its ID and data."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import textwrap
 import time
+import tty
 
 import can
 import pytest
@@ -135,6 +138,62 @@ def test_port_reconnects_with_backoff_after_the_link_process_is_gone(tmp_path):
     finally:
         a.close(), b.close()
         stop(link)
+
+
+def _frame_of(i: int) -> Frame:
+    return Frame("t", 0x100 + i % 16, bytes([i % 256] * (i % 9)))
+
+
+def test_a_port_that_stops_reading_loses_whole_frames_not_its_bus(tmp_path):
+    """20000 frames (~330 KB) sent while the receiving port reads nothing, as a bridge stalled for a second or
+    two: the link holds what the pty takes plus PENDING_CAP_BYTES and drops whole frames beyond. Before, a pty
+    write took part of a frame, the reader met a truncated one ("unpack requires a buffer of 4 bytes") and closed
+    its bus: one reconnect in the CAN cut-link test of a fresh clone's suite."""
+    log = tmp_path / "link.log"
+    link = start_link(tmp_path, log=log)
+    a, b = CanPort("serial", str(tmp_path / "port0")), CanPort("serial", str(tmp_path / "port1"))
+    try:
+        for i in range(20000):
+            assert a.send(_frame_of(i))
+        time.sleep(0.5)
+        got, end = [], time.monotonic() + 3
+        while time.monotonic() < end:
+            m = b.recv(0.01)
+            if m is not None:
+                got.append((m.arbitration_id, bytes(m.data)))
+        assert b.reconnects == 0 and b.malformed == 0 and b.up, (b.reconnects, b.malformed, b.last_error)
+        assert 100 < len(got) < 20000, len(got)          # some dropped (the reader was behind), the rest whole
+        valid = {(f.frame_id, f.data) for f in map(_frame_of, range(20000))}
+        assert all(g in valid for g in got)
+        assert got[0] == (0x100, b"")                     # the oldest are kept, the newest dropped
+        a.send(Frame("t", 0x7FF, b"\x05"))              # and the bus still carries
+        m = _recv(b)
+        while m is not None and m.arbitration_id != 0x7FF:
+            m = _recv(b)
+        assert m is not None and bytes(m.data) == b"\x05"
+    finally:
+        a.close(), b.close()
+        stop(link)
+    overflow = int(re.search(r"port overflows (\d+)", log.read_text()).group(1))
+    assert overflow + len(got) >= 20000 - 5 and overflow > 0, (overflow, len(got))
+
+
+def test_a_frame_cut_short_is_malformed_not_a_lost_adapter(tmp_path):
+    """Bytes written straight into a pty: a header and 3 bytes of stamp, then a whole frame. The port counts
+    one malformed frame, keeps its bus and receives the whole one."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = CanPort("serial", os.ttyname(slave))
+    try:
+        os.write(master, bytes([0xAA, 1, 2, 3]))
+        assert port.recv(0.01) is None
+        assert port.malformed == 1 and port.reconnects == 0 and port.up, port.last_error
+        os.write(master, _serial_frame(0x123, b"\x07\x08"))
+        m = _recv(port)
+        assert m is not None and m.arbitration_id == 0x123 and bytes(m.data) == b"\x07\x08"
+    finally:
+        port.close()
+        os.close(master), os.close(slave)
 
 
 @pytest.mark.parametrize("suffix, reader", [(".blf", can.BLFReader), (".asc", can.ASCReader)])

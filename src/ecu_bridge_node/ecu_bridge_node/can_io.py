@@ -7,6 +7,7 @@ process gone) closes the bus; it is reopened with back-off (core/backoff.py) whi
 ``log_path`` ending in .blf or .asc logs every frame sent and received with python-can's loggers."""
 from __future__ import annotations
 
+import struct
 import threading
 import time
 
@@ -111,7 +112,9 @@ class CanPort:
             return None
         try:
             msg = bus.recv(timeout_s)
-        except ValueError as exc:          # serial framing: DLC > 8 -- bad bytes on a working link
+        except (ValueError, struct.error, TypeError) as exc:
+            # serial framing on a working link: DLC > 8, or a frame cut short (struct: fewer than 4 bytes of ID
+            # or stamp; TypeError: no DLC or end byte) -- python-can re-synchronises on the next 0xAA
             self.malformed += 1
             self.last_error = f"recv: {exc}"
             return None

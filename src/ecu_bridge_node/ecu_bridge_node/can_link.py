@@ -24,6 +24,9 @@ from afr_hil_common.rt import apply_from_env
 
 HEAD, TAIL = 0xAA, 0xBB
 MIN_FRAME = 11            # 0xAA + 4 + 1 + 4 + 0 data + 0xBB
+# bytes held for a port whose reader is behind (its pty full), like a socket's receive queue; beyond it whole
+# frames are dropped -- a pty write that takes part of a frame would hand the reader a truncated one
+PENDING_CAP_BYTES = 16384
 
 
 def split_frames(buf: bytearray) -> tuple[list[bytes], int]:
@@ -78,15 +81,17 @@ class PtyHub:
             self.slaves.append(s)
             self.paths.append(str(link))
         self.buffers = [bytearray() for _ in range(ports)]
+        self.pending = [bytearray() for _ in range(ports)]   # whole frames not yet taken by the port's pty
         self.cut = False
         self.forwarded = [0] * ports      # frames received from each port and forwarded
         self.dropped_cut = 0
         self.dropped_bytes = 0
-        self.overflow = 0                 # frames a full port buffer could not take
+        self.overflow = 0                 # frames dropped for a port whose reader is PENDING_CAP_BYTES behind
         self._stop = False
 
     def pump(self, timeout_s: float = 0.1) -> None:
-        ready, _, _ = select.select(self.masters, [], [], timeout_s)
+        behind = [m for m, q in zip(self.masters, self.pending) if q]
+        ready, writable, _ = select.select(self.masters, behind, [], timeout_s)
         for m in ready:
             i = self.masters.index(m)
             try:
@@ -101,12 +106,28 @@ class PtyHub:
                     self.dropped_cut += 1
                     continue
                 self.forwarded[i] += 1
-                for j, other in enumerate(self.masters):
-                    if j != i:
-                        try:
-                            os.write(other, f)
-                        except (BlockingIOError, OSError):
-                            self.overflow += 1
+                for j, q in enumerate(self.pending):
+                    if j == i:
+                        continue
+                    if len(q) + len(f) > PENDING_CAP_BYTES:
+                        self.overflow += 1
+                    else:
+                        q += f
+        for j, q in enumerate(self.pending):
+            if q and (self.masters[j] in writable or self.masters[j] not in behind):
+                self._flush(j)
+
+    def _flush(self, j: int) -> None:
+        """Write what the port's pty takes now; a remainder (part of a frame) waits for the next pump."""
+        q = self.pending[j]
+        try:
+            n = os.write(self.masters[j], q)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:              # the pty is gone (closing): nothing will read it
+            q.clear()
+            return
+        del q[:n]
 
     def run(self) -> None:
         while not self._stop:
