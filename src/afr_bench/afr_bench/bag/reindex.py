@@ -1,17 +1,20 @@
 """``afr-bench reindex``: restore a bag after a crash and make its records agree (like ``ros2 bag reindex``,
 plus MCAP repair).
 
-Pass 1 reads every .mcap file of the bag directory (streaming, so a truncated file is read up to its last
-complete chunk) and takes each topic's record from the storage files, as rosbag2's reindexer.cpp does: type,
+Pass 1 scans every .mcap file of the bag directory by its records (bag/salvage.py: a truncated file is read up to
+its last complete record; messages are only counted, and decoded for their step only when the sidecar must be
+recomputed) and takes each topic's record from the storage files, as rosbag2's reindexer.cpp does: type,
 type hash and offered QoS of the topic's first channel in file order (a channel whose QoS does not parse is passed over;
 if none parses, the old metadata.yaml's list, else the bench default -- flagged in the log and in
 ``custom_data.reindex_qos_fallback``).
 
-Pass 2 rewrites a file when it is truncated (recorder killed; the partly written last chunk is lost -- at most
-the recorder's flush interval of data), or when one of its records disagrees with the topic record: a channel
-with another QoS list or type hash, two channels for one topic, or a ``rosbag2`` metadata record that is
-missing, in the pre-fix wrapped form, or lists another QoS. The rewrite keeps every message (times, sequence
-numbers, bytes, order) and the chunk compression; the original is kept as ``<file>.mcap.orig`` unless
+Pass 2 repairs a file when it is truncated (recorder killed; the partly written last chunk is lost -- at most
+the recorder's flush interval of data) and otherwise agrees with the topic records: its complete chunks are
+kept byte for byte and a summary is written after them (``salvage``, seconds for a long run). It rewrites a file
+message by message when one of its records disagrees with the topic record: a channel with another QoS list or
+type hash, two channels for one topic, or a ``rosbag2`` metadata record in the pre-fix wrapped form or listing
+another QoS (also a truncated file with ``--rewrite`` or a ``--compression`` of its own). Either keeps every
+message (times, sequence numbers, bytes, order); the original is kept as ``<file>.mcap.orig`` unless
 ``--no-backup``. Then ``metadata.yaml`` is rebuilt (custom_data kept, ``reindexed`` added), and the step-gap
 sidecar ``recording.json`` is recomputed from the recorded step counters (``"recovered": true``) if it is
 missing. A second run finds nothing to rewrite.
@@ -25,9 +28,11 @@ from collections import Counter
 from pathlib import Path
 
 import yaml
+from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from . import gaps
+from . import salvage as sv
 from . import metadata as md
 from . import typestore as ts
 from .reader import FileScan, iter_file
@@ -69,10 +74,8 @@ def _record_problem(scan: FileScan, topics: dict[str, md.TopicInfo]) -> str | No
     return None
 
 
-def _file_problem(scan: FileScan, topics: dict[str, md.TopicInfo]) -> str | None:
-    """Why a file must be rewritten (None: complete and every record agrees)."""
-    if not scan.complete:
-        return f"incomplete ({scan.truncated or 'no footer'})"
+def _channel_problem(scan: FileScan, topics: dict[str, md.TopicInfo]) -> str | None:
+    """Why the file's channels disagree with the topic records (None: they agree)."""
     per_topic = Counter(ch.topic for ch in scan.channels.values())
     for ch in scan.channels.values():
         t = topics[ch.topic]
@@ -82,7 +85,41 @@ def _file_problem(scan: FileScan, topics: dict[str, md.TopicInfo]) -> str | None
             return f"channel QoS of {ch.topic} differs from the topic record"
         if ch.metadata.get("topic_type_hash", "") != t.type_hash:
             return f"channel type hash of {ch.topic} differs"
-    return _record_problem(scan, topics)
+    return None
+
+
+def _file_problem(scan: FileScan, topics: dict[str, md.TopicInfo]) -> str | None:
+    """Why a file must be rewritten (None: complete and every record agrees)."""
+    if not scan.complete:
+        return f"incomplete ({scan.truncated or 'no footer'})"
+    return _channel_problem(scan, topics) or _record_problem(scan, topics)
+
+
+def _repairable(scan: FileScan, lay: sv.Layout, topics: dict[str, md.TopicInfo]) -> bool:
+    """Only cut short: every channel agrees and no rosbag2 record yet (it is written at close)."""
+    return (not scan.complete and lay.unsupported is None and "rosbag2" not in scan.metadata
+            and _channel_problem(scan, topics) is None)
+
+
+def _replace(path: Path, tmp: Path, backup: bool, log) -> None:
+    if backup:
+        orig = path.with_suffix(".mcap.orig")
+        if orig.exists():   # an earlier reindex kept the original: keep that one
+            log(f"{path.name}: {orig.name} exists, kept as the original")
+        else:
+            os.replace(path, orig)
+    os.replace(tmp, path)
+
+
+def _repair(path: Path, scan: FileScan, lay: sv.Layout, doc: dict, backup: bool, log) -> int:
+    """The complete chunks of a cut-short file kept as written, a summary after them; returns the message count
+    the new summary states (read back with mcap's reader)."""
+    tmp = path.with_suffix(".mcap.tmp")
+    sv.write_repaired(path, tmp, scan, lay, [("rosbag2", {"serialized_metadata": md.serialized_record(doc)})])
+    with open(tmp, "rb") as f:
+        n = make_reader(f).get_summary().statistics.message_count
+    _replace(path, tmp, backup, log)
+    return n
 
 
 def _rewrite(path: Path, topics: dict[str, md.TopicInfo], doc: dict, compression: str, backup: bool,
@@ -120,13 +157,7 @@ def _rewrite(path: Path, topics: dict[str, md.TopicInfo], doc: dict, compression
     w.add_metadata("rosbag2", {"serialized_metadata": md.serialized_record(doc)})
     w.finish()
     stream.close()
-    if backup:
-        orig = path.with_suffix(".mcap.orig")
-        if orig.exists():   # an earlier reindex kept the original: keep that one
-            log(f"{path.name}: {orig.name} exists, kept as the original")
-        else:
-            os.replace(path, orig)
-    os.replace(tmp, path)
+    _replace(path, tmp, backup, log)
     return n
 
 
@@ -138,11 +169,30 @@ def _old_metadata(bag_dir: Path, log) -> dict | None:
         return None
 
 
-def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = True, log=print) -> dict:
+def _step_feed(scan: FileScan, tracker: gaps.StepTracker):
+    """The scan's per-message callback that feeds each message's step counter to the gap tracker."""
+    kinds: dict[int, tuple[str, str | None]] = {}
+
+    def feed(cid: int, _log_ns: int, data) -> None:
+        k = kinds.get(cid)
+        if k is None:
+            ch = scan.channels.get(cid)
+            if ch is None:
+                return
+            sch = scan.schemas.get(ch.schema_id)
+            typ = sch.name if sch else ""
+            k = kinds[cid] = (ch.topic, typ if ts.known_type(typ) else None)
+        tracker.add(k[0], ts.step_of(k[1], data) if k[1] else None)
+    return feed
+
+
+def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = True, log=print,
+            salvage: bool = True) -> dict:
     """Repair truncated files, make every record agree, rebuild metadata.yaml. Returns the new metadata.
 
     ``compression``: chunk compression of rewritten files (zstd|lz4|none); None keeps each file's own
-    (zstd for a truncated file, which has no chunk index to tell).
+    (zstd for a truncated file, which has no chunk index to tell). Given, a truncated file is rewritten in it.
+    ``salvage``: repair a file that is only cut short by keeping its complete chunks (False: rewrite it).
     """
     bag_dir = Path(bag_dir)
     if not bag_dir.is_dir():
@@ -159,18 +209,19 @@ def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = 
     topics: dict[str, md.TopicInfo] = {}
     unset_qos: set[str] = set()
     scans: list[FileScan] = []
+    layouts: list[sv.Layout] = []
     finfo: list[md.FileInfo] = []
+    recompute_gaps = not (bag_dir / gaps.SIDECAR_NAME).exists()
     tracker = gaps.StepTracker()
     for p in files:
-        scan, fi, counts = FileScan(p), md.FileInfo(path=p.name), Counter()
-        for m in iter_file(p, scan):
-            if fi.count == 0:
-                fi.start_ns = fi.end_ns = m.log_time_ns
-            fi.start_ns = min(fi.start_ns, m.log_time_ns)
-            fi.end_ns = max(fi.end_ns, m.log_time_ns)
-            fi.count += 1
-            counts[m.topic] += 1
-            tracker.add(m.topic, ts.step_of(m.typename, m.data) if ts.known_type(m.typename) else None)
+        scan, fi = FileScan(p), md.FileInfo(path=p.name)
+        on_message = _step_feed(scan, tracker) if recompute_gaps else None
+        scan, lay = sv.scan(p, on_message, scan)
+        fi.count, fi.start_ns, fi.end_ns = scan.message_count, lay.start_ns, lay.end_ns
+        counts = Counter()
+        for cid, c in lay.counts.items():
+            if cid in scan.channels:
+                counts[scan.channels[cid].topic] += c
         for ch in scan.channels.values():
             typ = scan.schemas[ch.schema_id].name if ch.schema_id in scan.schemas else ""
             if ch.topic not in topics:
@@ -188,6 +239,7 @@ def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = 
         for name, c in counts.items():
             topics[name].count += c
         scans.append(scan)
+        layouts.append(lay)
         finfo.append(fi)
     fallback = []
     for name in sorted(unset_qos):   # no channel of the topic has a readable QoS: flagged fallback
@@ -202,20 +254,25 @@ def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = 
         custom["reindex_qos_fallback"] = ",".join(fallback)
     doc = md.build(list(topics.values()), finfo, custom)
 
-    # Pass 2: rewrite the files whose records disagree (or that are truncated).
+    # Pass 2: repair the files only cut short, rewrite those whose records disagree.
     rewritten = 0
-    for p, scan, fi in zip(files, scans, finfo):
+    for p, scan, lay, fi in zip(files, scans, layouts, finfo):
         why = _file_problem(scan, topics)
         if why is None:
             continue
-        comp = compression or _COMPRESSION_NAMES.get(scan.compression or "zstd", "zstd")
-        log(f"{p.name}: {why}; rewriting {fi.count} messages ({comp})")
-        n = _rewrite(p, topics, doc, comp, backup, log)
-        if n != fi.count:   # the rewrite read the same complete chunks as pass 1: anything else is a bug
-            raise RuntimeError(f"{p.name}: rewrote {n} messages, scanned {fi.count}")
+        if salvage and compression is None and _repairable(scan, lay, topics):
+            log(f"{p.name}: {why}; repairing: {fi.count} messages in {len(lay.chunks)} complete chunks kept as "
+                f"written, a summary added")
+            n = _repair(p, scan, lay, doc, backup, log)
+        else:
+            comp = compression or _COMPRESSION_NAMES.get(scan.compression or "zstd", "zstd")
+            log(f"{p.name}: {why}; rewriting {fi.count} messages ({comp})")
+            n = _rewrite(p, topics, doc, comp, backup, log)
+        if n != fi.count:   # pass 2 read the same complete chunks as pass 1: anything else is a bug
+            raise RuntimeError(f"{p.name}: wrote {n} messages, scanned {fi.count}")
         rewritten += 1
     md.write(bag_dir, doc)
-    if not (bag_dir / gaps.SIDECAR_NAME).exists():
+    if recompute_gaps:
         rep = tracker.report()
         rep["recovered"] = True
         gaps.write_sidecar(bag_dir, rep)
@@ -232,9 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compression", choices=sorted(COMPRESSIONS), default=None,
                     help="chunk compression for rewritten files (default: as the file; zstd if unknown)")
     ap.add_argument("--no-backup", action="store_true", help="do not keep rewritten originals as .mcap.orig")
+    ap.add_argument("--rewrite", action="store_true",
+                    help="rewrite a truncated file message by message instead of keeping its complete chunks")
     a = ap.parse_args(argv)
     try:
-        reindex(a.bag, a.compression, backup=not a.no_backup)
+        reindex(a.bag, a.compression, backup=not a.no_backup, salvage=not a.rewrite)
     except ValueError as exc:
         print(f"reindex: {exc}", file=sys.stderr)
         return 2

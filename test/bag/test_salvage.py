@@ -1,0 +1,160 @@
+"""Repair of a cut-short MCAP file by its layout (bag/salvage.py, ``reindex``'s default for a file a SIGKILL cut
+short): the complete chunks are kept byte for byte and a summary is written after them.
+
+Success means: the repaired file starts with the crashed file's complete records unchanged; it holds exactly the
+messages (bytes, log and publish times, sequence numbers, order) that the message-by-message rewrite yields from
+the same crashed file; mcap's indexed reader, rosbags and the interop check read it; the summary's statistics
+count every message per channel; the recomputed step-gap sidecar is the rewrite's; a file cut anywhere (inside a
+chunk, inside the message indexes after a chunk, between records) or with a corrupt chunk is repaired up to its
+last complete record; a file already complete is left alone."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from afr_bench.bag import gaps, reindex as RX, salvage as SV
+from afr_bench.bag.writer import BagWriter, WriterOptions
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bagtest_util import DT_NS, T0_NS, TOPIC_MAKERS, sigkill_writer  # noqa: E402
+from interop_check import check  # noqa: E402
+
+
+def _messages(path: Path) -> list[tuple]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.publish_time, m.sequence, bytes(m.data))
+                for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _both(crashed: Path, tmp: Path) -> tuple[Path, Path, list[str]]:
+    """The crashed bag reindexed by salvage (default) and by rewrite, each a copy."""
+    a, b = tmp / "salvaged" / crashed.name, tmp / "rewritten" / crashed.name
+    shutil.copytree(crashed, a)
+    shutil.copytree(crashed, b)
+    logs: list[str] = []
+    RX.reindex(a, log=logs.append)
+    RX.reindex(b, log=lambda s: None, salvage=False)
+    return a, b, logs
+
+
+def test_a_sigkilled_recording_is_repaired_keeping_its_chunks(tmp_path):
+    crashed = tmp_path / "crash"
+    sigkill_writer(crashed, ready_at=400, kill_after_s=0.3)   # killed while writing
+    a, b, logs = _both(crashed, tmp_path)
+    assert any("repairing" in s and "complete chunks kept as written" in s for s in logs), logs
+    name = "crash_0.mcap"
+    fs, lay = SV.scan(crashed / name)
+    assert not fs.complete and fs.truncated and lay.unsupported is None
+    assert (a / name).read_bytes()[:lay.cut - 200] == (crashed / name).read_bytes()[:lay.cut - 200]
+    got, want = _messages(a / name), _messages(b / name)
+    assert len(got) > 400 * len(TOPIC_MAKERS) and got == want           # the same messages, in the same order
+    with open(a / name, "rb") as f:
+        st = make_reader(f).get_summary().statistics
+    assert st.message_count == len(got) and st.chunk_count == len(lay.chunks)
+    per_topic = {}
+    for t, *_ in got:
+        per_topic[t] = per_topic.get(t, 0) + 1
+    chans = {c.id: c.topic for c in fs.channels.values()}
+    assert {chans[k]: v for k, v in st.channel_message_counts.items()} == per_topic
+    assert check(a)["Reader"] == per_topic                                # rosbags, AnyReader, mcap agree
+    side_a, side_b = (json.loads((x / gaps.SIDECAR_NAME).read_text()) for x in (a, b))
+    assert side_a == side_b and side_a["recovered"] and side_a["lossless"]
+    before = (a / name).read_bytes()
+    assert RX.reindex(a, log=lambda s: None)["rosbag2_bagfile_information"]["message_count"] == len(got)
+    assert (a / name).read_bytes() == before                              # complete now: left alone
+
+
+def _bag_bytes(tmp: Path, steps: int = 60) -> tuple[Path, bytes]:
+    """A closed one-file bag with small chunks; returns its file and the bytes of its data section."""
+    bag = tmp / "whole"
+    w = BagWriter(bag, WriterOptions(chunk_size_bytes=2048, flush_interval_s=0.0))
+    for t, (typ, _) in TOPIC_MAKERS.items():
+        w.add_topic(t, typ)
+    for k in range(steps):
+        for j, (t, (_, make)) in enumerate(TOPIC_MAKERS.items()):
+            w.write(t, make(k), T0_NS + k * DT_NS + j * 1000)
+    w.close()
+    f = bag / "whole_0.mcap"
+    return f, f.read_bytes()
+
+
+def test_a_file_cut_anywhere_is_repaired_to_its_last_complete_record(tmp_path):
+    f, data = _bag_bytes(tmp_path)
+    fs, lay = SV.scan(f)
+    assert fs.complete and len(lay.chunks) >= 8
+    c = lay.chunks[4]
+    cuts = {
+        "inside a chunk": c.offset + c.length // 2,
+        "after the chunk, before its message indexes": c.offset + c.length,
+        "inside its message indexes": c.offset + c.length + c.index_length // 2 + 3,
+        "after its message indexes": c.offset + c.length + c.index_length,
+        "in a record header": c.offset + 4,
+    }
+    for why, at in cuts.items():
+        bag = tmp_path / f"cut_{at}"
+        bag.mkdir()
+        (bag / "cut_0.mcap").write_bytes(data[:at])
+        RX.reindex(bag, log=lambda s: None)
+        msgs = _messages(bag / "cut_0.mcap")
+        whole_chunks = 5 if at >= c.offset + c.length else 4
+        n = sum(ch.messages for ch in lay.chunks[:whole_chunks])
+        assert n > 0 and len(msgs) == n, why
+        assert msgs == _messages(f)[:n], why                                  # a prefix of the whole file
+        if whole_chunks == 5:   # its message indexes, kept or written anew, are the byte-identical ones
+            kept = c.offset + c.length + c.index_length
+            assert (bag / "cut_0.mcap").read_bytes()[:kept] == data[:kept], why
+        assert check(bag)["Reader"]["/plant/throttle_cmd"] == sum(1 for m in msgs if m[0] == "/plant/throttle_cmd")
+
+
+def test_a_corrupt_chunk_ends_the_data_before_it(tmp_path):
+    f, data = _bag_bytes(tmp_path)
+    fs, lay = SV.scan(f)
+    c = lay.chunks[3]
+    bad = bytearray(data)
+    bad[c.offset + c.length - 5] ^= 0xFF          # a byte of its compressed records: CRC or decompression fails
+    bag = tmp_path / "bad"
+    bag.mkdir()
+    (bag / "bad_0.mcap").write_bytes(bytes(bad[:lay.chunks[6].offset]))   # and the file cut later
+    fs2, lay2 = SV.scan(bag / "bad_0.mcap")
+    assert fs2.truncated and "chunk at byte" in fs2.truncated and len(lay2.chunks) == 3
+    RX.reindex(bag, log=lambda s: None)
+    n = sum(lay2.counts.values())
+    assert _messages(bag / "bad_0.mcap") == _messages(f)[:n]
+
+
+def test_a_layout_it_does_not_know_is_rewritten_instead(tmp_path):
+    """A message outside any chunk (not what the bench writes): the scan says so and reindex rewrites."""
+    from mcap.writer import Writer
+    bag = tmp_path / "flat"
+    bag.mkdir()
+    typ, make = TOPIC_MAKERS["/plant/throttle_cmd"]
+    from afr_bench.bag import metadata as md, typestore as T
+    with open(bag / "flat_0.mcap", "wb") as fh:
+        w = Writer(fh, use_chunking=False)
+        w.start(profile="ros2", library="test")
+        cid = w.register_channel("/plant/throttle_cmd", "cdr", w.register_schema(typ, "ros2msg",
+                                 T.msg_definition(typ).encode()),
+                                 {"offered_qos_profiles": md.qos_yaml([md.qos_profile()]),
+                                  "topic_type_hash": T.type_hash(typ)})
+        for k in range(20):
+            w.add_message(cid, log_time=T0_NS + k * DT_NS, data=make(k), publish_time=T0_NS + k * DT_NS)
+    fs, lay = SV.scan(bag / "flat_0.mcap")
+    assert lay.unsupported and "opcode 0x05" in lay.unsupported
+    logs = []
+    RX.reindex(bag, log=logs.append)
+    assert any("rewriting 20 messages" in s for s in logs), logs
+    assert len(_messages(bag / "flat_0.mcap")) == 20
+
+
+def test_write_repaired_refuses_what_it_cannot_do(tmp_path):
+    f, data = _bag_bytes(tmp_path)
+    fs, lay = SV.scan(f)
+    lay.unsupported = "test"
+    with pytest.raises(ValueError, match="cannot repair by layout"):
+        SV.write_repaired(f, tmp_path / "x.mcap", fs, lay, [])
