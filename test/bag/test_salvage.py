@@ -122,7 +122,7 @@ def test_a_corrupt_chunk_ends_the_data_before_it(tmp_path):
     bag.mkdir()
     (bag / "bad_0.mcap").write_bytes(bytes(bad[:lay.chunks[6].offset]))   # and the file cut later
     fs2, lay2 = SV.scan(bag / "bad_0.mcap")
-    assert fs2.truncated and "chunk at byte" in fs2.truncated and len(lay2.chunks) == 3
+    assert fs2.truncated and "opcode 0x06 at byte" in fs2.truncated and len(lay2.chunks) == 3
     RX.reindex(bag, log=lambda s: None)
     n = sum(lay2.counts.values())
     assert _messages(bag / "bad_0.mcap") == _messages(f)[:n]
@@ -145,7 +145,7 @@ def test_a_layout_it_does_not_know_is_rewritten_instead(tmp_path):
         for k in range(20):
             w.add_message(cid, log_time=T0_NS + k * DT_NS, data=make(k), publish_time=T0_NS + k * DT_NS)
     fs, lay = SV.scan(bag / "flat_0.mcap")
-    assert lay.unsupported and "opcode 0x05" in lay.unsupported
+    assert lay.unsupported and "message outside a chunk" in lay.unsupported
     logs = []
     RX.reindex(bag, log=logs.append)
     assert any("rewriting 20 messages" in s for s in logs), logs
@@ -158,3 +158,61 @@ def test_write_repaired_refuses_what_it_cannot_do(tmp_path):
     lay.unsupported = "test"
     with pytest.raises(ValueError, match="cannot repair by layout"):
         SV.write_repaired(f, tmp_path / "x.mcap", fs, lay, [])
+
+
+def test_malformed_records_end_the_data_never_the_reindex(tmp_path):
+    """Records whose body is shorter than their fields (an empty message index, a 3-byte schema, a 4-byte message),
+    zero bytes, or a file cut inside its header: the scan stops at the last good record (flagged), and reindex
+    repairs or rewrites; a file without a Header record is not repaired by layout."""
+    import struct
+    f, data = _bag_bytes(tmp_path)
+    fs, lay = SV.scan(f)
+    head = data[:lay.chunks[2].offset]
+    n_head = sum(c.messages for c in lay.chunks[:2])
+    for name, extra in {"empty message index": bytes([0x07]) + struct.pack("<Q", 0),
+                        "short schema": bytes([0x03]) + struct.pack("<Q", 3) + b"abc",
+                        "short message": bytes([0x05]) + struct.pack("<Q", 4) + b"\x01\x00\x00\x00",
+                        "zeros": bytes(40)}.items():
+        bag = tmp_path / name.replace(" ", "_")
+        bag.mkdir()
+        (bag / "x_0.mcap").write_bytes(head + extra)
+        fs2, lay2 = SV.scan(bag / "x_0.mcap")
+        assert fs2.truncated and not fs2.complete, name
+        RX.reindex(bag, log=lambda s: None)
+        assert len(_messages(bag / "x_0.mcap")) == n_head, name
+    fs3, lay3 = SV.scan(_write(tmp_path / "h.mcap", data[:12]))
+    assert lay3.unsupported == "no Header record" and fs3.truncated
+
+
+def _write(path: Path, b: bytes) -> Path:
+    path.write_bytes(b)
+    return path
+
+
+def test_orphan_messages_and_time_zero(tmp_path):
+    """A message on a channel never defined is passed over, as mcap's stream reader does (and the file is
+    rewritten, not repaired by layout); a log time of 0 is a start time like any other."""
+    from mcap.writer import Writer
+    typ, make = TOPIC_MAKERS["/plant/throttle_cmd"]
+    from afr_bench.bag import metadata as md, typestore as T
+    bag = tmp_path / "o"
+    bag.mkdir()
+    with open(bag / "o_0.mcap", "wb") as fh:
+        w = Writer(fh, chunk_size=512)
+        w.start(profile="ros2", library="test")
+        cid = w.register_channel("/plant/throttle_cmd", "cdr", w.register_schema(
+            typ, "ros2msg", T.msg_definition(typ).encode()), {
+            "offered_qos_profiles": md.qos_yaml([md.qos_profile()]), "topic_type_hash": T.type_hash(typ)})
+        for k in range(30):
+            w.add_message(cid, log_time=k, data=make(k), publish_time=k)
+        w.add_message(9, log_time=30, data=make(30), publish_time=30)   # channel 9 does not exist
+        w.finish()
+    fs, lay = SV.scan(bag / "o_0.mcap")
+    assert fs.complete and lay.orphans == 1 and fs.message_count == 30
+    assert (lay.start_ns, lay.end_ns) == (0, 29)
+    (bag / "o_0.mcap").write_bytes((bag / "o_0.mcap").read_bytes()[:lay.cut])   # cut before its DataEnd
+    logs = []
+    RX.reindex(bag, log=logs.append)
+    assert any("rewriting" in s for s in logs), logs
+    msgs = _messages(bag / "o_0.mcap")
+    assert [m[1] for m in msgs] == list(range(len(msgs))) and msgs[0][1] == 0

@@ -112,14 +112,19 @@ def _replace(path: Path, tmp: Path, backup: bool, log) -> None:
 
 
 def _repair(path: Path, scan: FileScan, lay: sv.Layout, doc: dict, backup: bool, log) -> int:
-    """The complete chunks of a cut-short file kept as written, a summary after them; returns the message count
-    the new summary states (read back with mcap's reader)."""
+    """The complete chunks of a cut-short file kept as written, a summary after them; returns the message count,
+    read back from the new file: its records scanned again (a footer whose summary CRC matches) and its summary
+    parsed by mcap's reader, which must agree."""
     tmp = path.with_suffix(".mcap.tmp")
     sv.write_repaired(path, tmp, scan, lay, [("rosbag2", {"serialized_metadata": md.serialized_record(doc)})])
+    again, _ = sv.scan(tmp)
     with open(tmp, "rb") as f:
-        n = make_reader(f).get_summary().statistics.message_count
+        stated = make_reader(f).get_summary().statistics.message_count
+    if not again.complete or again.message_count != stated:
+        raise RuntimeError(f"{path.name}: the repaired file reads back wrong (complete {again.complete}, "
+                           f"{again.message_count} messages scanned, {stated} in its summary)")
     _replace(path, tmp, backup, log)
-    return n
+    return stated
 
 
 def _rewrite(path: Path, topics: dict[str, md.TopicInfo], doc: dict, compression: str, backup: bool,
@@ -190,8 +195,8 @@ def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = 
             salvage: bool = True) -> dict:
     """Repair truncated files, make every record agree, rebuild metadata.yaml. Returns the new metadata.
 
-    ``compression``: chunk compression of rewritten files (zstd|lz4|none); None keeps each file's own
-    (zstd for a truncated file, which has no chunk index to tell). Given, a truncated file is rewritten in it.
+    ``compression``: chunk compression of rewritten files (zstd|lz4|none); None keeps each file's own (that of
+    its first chunk; zstd for a file without one). Given, a truncated file is rewritten in it.
     ``salvage``: repair a file that is only cut short by keeping its complete chunks (False: rewrite it).
     """
     bag_dir = Path(bag_dir)

@@ -61,6 +61,7 @@ class Layout:
     start_ns: int = 0
     end_ns: int = 0
     metadata: list[tuple[int, int, str]] = field(default_factory=list)   # (offset, length, name) in the data
+    orphans: int = 0                    # messages on a channel without a Channel record before them (not counted)
     unsupported: str | None = None      # why write_repaired cannot use this layout (None: it can)
 
 
@@ -94,7 +95,7 @@ def scan(path: Path, on_message: Callable[[int, int, memoryview], None] | None =
     pos, size = 8, len(buf)
     lay.cut = 8
     current: ChunkInfo | None = None
-    first = True
+    header = False
     while True:
         if pos + 9 > size:
             if pos < size:
@@ -108,50 +109,65 @@ def scan(path: Path, on_message: Callable[[int, int, memoryview], None] | None =
             fs.truncated = f"torn record (opcode 0x{op:02x}, {ln} bytes) at byte {pos}"
             break
         body = memoryview(buf)[pos + 9:end]
-        if op == Opcode.CHUNK:
-            try:
-                current = _chunk(buf, pos, end, body, fs, lay, on_message)
-            except Exception as exc:   # CRC mismatch, corrupt compression: the data ends before this chunk
-                fs.truncated = f"chunk at byte {pos}: {type(exc).__name__}: {exc}"
-                break
-        elif op == Opcode.MESSAGE_INDEX:
-            (cid,) = struct.unpack_from("<H", body, 0)
-            if current is not None and pos == current.offset + current.length + current.index_length:
-                current.index_offsets[cid] = pos
-                current.index_length += end - pos
-        elif op == Opcode.SCHEMA:
-            s = _read(Schema, bytes(body))
-            fs.schemas[s.id] = s
-        elif op == Opcode.CHANNEL:
-            c = _read(Channel, bytes(body))
-            fs.channels[c.id] = c
-        elif op == Opcode.METADATA:
-            m = _read(Metadata, bytes(body))
-            fs.metadata[m.name] = dict(m.metadata)
-            lay.metadata.append((pos, end - pos, m.name))
-        elif op == Opcode.MESSAGE:             # outside a chunk: counted, but not a layout write_repaired keeps
-            _message(lay, None, body, 0, len(body), on_message)
-            lay.unsupported = lay.unsupported or f"record opcode 0x{op:02x} at byte {pos} in the data section"
-        elif op == Opcode.DATA_END:
-            fs.complete = _has_footer(buf)
-            break                               # the data section ends here; lay.cut stays before DataEnd
-        elif op == Opcode.HEADER and first:
-            pass
-        else:
-            lay.unsupported = lay.unsupported or f"record opcode 0x{op:02x} at byte {pos} in the data section"
-        first = False
+        try:
+            if op == Opcode.CHUNK:
+                current = _chunk(pos, end, body, fs, lay, on_message)
+            elif op == Opcode.MESSAGE_INDEX:
+                (cid,) = struct.unpack_from("<H", body, 0)
+                if current is not None and pos == current.offset + current.length + current.index_length:
+                    current.index_offsets[cid] = pos
+                    current.index_length += end - pos
+            elif op == Opcode.SCHEMA:
+                sch = _read(Schema, bytes(body))
+                fs.schemas[sch.id] = sch
+            elif op == Opcode.CHANNEL:
+                c = _read(Channel, bytes(body))
+                fs.channels[c.id] = c
+            elif op == Opcode.METADATA:
+                m = _read(Metadata, bytes(body))
+                fs.metadata[m.name] = dict(m.metadata)
+                lay.metadata.append((pos, end - pos, m.name))
+            elif op == Opcode.MESSAGE:         # outside a chunk: counted, but not a layout write_repaired keeps
+                _message(fs, lay, None, body, 0, len(body), on_message)
+                lay.unsupported = lay.unsupported or f"a message outside a chunk at byte {pos}"
+            elif op == Opcode.DATA_END:
+                fs.complete = _has_footer(buf)
+                break                           # the data section ends here; lay.cut stays before DataEnd
+            elif op == Opcode.HEADER and pos == 8:
+                header = True
+            else:
+                lay.unsupported = lay.unsupported or f"record opcode 0x{op:02x} at byte {pos} in the data section"
+        except Exception as exc:   # CRC mismatch, corrupt compression, a record shorter than its fields: the
+            fs.truncated = (f"record opcode 0x{op:02x} at byte {pos}: "   # data ends before this record
+                            f"{type(exc).__name__}: {exc}")
+            break
         pos = end
         lay.cut = end
+    if not header:
+        lay.unsupported = lay.unsupported or "no Header record"
+    last = lay.chunks[-1] if lay.chunks else None
+    if last is not None and last.channels - set(last.index_offsets) and \
+            lay.cut > last.offset + last.length + last.index_length:
+        lay.unsupported = lay.unsupported or "records after a chunk whose message indexes are missing"
+    if lay.orphans:
+        lay.unsupported = lay.unsupported or f"{lay.orphans} message(s) on a channel without a Channel record"
     fs.message_count = sum(lay.counts.values())
     fs.compression = lay.chunks[0].compression if lay.chunks else None
     return fs, lay
 
 
 def _has_footer(buf: bytes) -> bool:
-    return len(buf) >= 8 + FOOTER_LEN + 8 and buf[-8:] == MAGIC and buf[-8 - FOOTER_LEN] == Opcode.FOOTER
+    """A Footer before the closing magic whose summary CRC (when it has one) matches the summary."""
+    f = len(buf) - 8 - FOOTER_LEN
+    if f < 8 or buf[-8:] != MAGIC or buf[f] != Opcode.FOOTER:
+        return False
+    summary_start, _offsets, crc = struct.unpack_from("<QQI", buf, f + 9)
+    if crc == 0 or summary_start == 0:
+        return True
+    return summary_start <= f and zlib.crc32(buf[summary_start:f + 9 + 16]) == crc
 
 
-def _chunk(buf, pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
+def _chunk(pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
     start_ns, end_ns, usize, ucrc = _CHUNK_HEAD.unpack_from(body, 0)
     (clen,) = struct.unpack_from("<I", body, 28)
     compression = bytes(body[32:32 + clen]).decode()
@@ -170,7 +186,7 @@ def _chunk(buf, pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkI
         if q > n:
             raise ValueError(f"record past the chunk's end at {p}")
         if op == Opcode.MESSAGE:
-            _message(lay, info, view, p + 9, q, on_message)
+            _message(fs, lay, info, view, p + 9, q, on_message)
         elif op == Opcode.SCHEMA:
             s = _read(Schema, data[p + 9:q])
             fs.schemas[s.id] = s
@@ -182,14 +198,20 @@ def _chunk(buf, pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkI
     return info
 
 
-def _message(lay: Layout, chunk: ChunkInfo | None, buf, start: int, end: int, on_message) -> None:
-    """One Message record's content at buf[start:end]: counted, its time range kept, passed on."""
+def _message(fs: FileScan, lay: Layout, chunk: ChunkInfo | None, buf, start: int, end: int, on_message) -> None:
+    """One Message record's content at buf[start:end]: counted, its time range kept, passed on. A message on a
+    channel not yet defined is passed over (as mcap's stream reader does) and counted as an orphan."""
     cid, _seq, log_ns, _pub = _MSG_HEAD.unpack_from(buf, start)
+    if cid not in fs.channels:
+        lay.orphans += 1
+        return
+    if not lay.counts:
+        lay.start_ns = lay.end_ns = log_ns
     lay.counts[cid] += 1
     if chunk is not None:
         chunk.messages += 1
         chunk.channels.add(cid)
-    if not lay.start_ns or log_ns < lay.start_ns:
+    if log_ns < lay.start_ns:
         lay.start_ns = log_ns
     if log_ns > lay.end_ns:
         lay.end_ns = log_ns
@@ -234,6 +256,8 @@ def write_repaired(src: Path, dst: Path, fs: FileScan, lay: Layout, metadata: li
     if lay.chunks and lay.chunks[-1].channels - set(lay.chunks[-1].index_offsets):
         # the last chunk's message indexes were cut off: written anew (rosbags reads a chunk by them)
         last = lay.chunks[-1]
+        if lay.cut > last.offset + last.length + last.index_length:
+            raise ValueError(f"{src.name}: records after a chunk without its message indexes")
         raw = raw[:last.offset + last.length] + _message_indexes(raw, last)
     crc = zlib.crc32(raw)
     meta_index = [MetadataIndex(offset=o, length=n, name=name) for o, n, name in lay.metadata]
