@@ -325,13 +325,12 @@ def run(seed: int, sim_s: float, out: Path, kills: list[str], controller: str = 
                 time.sleep(restart_delay_s)   # a supervisor's restart delay
                 cmd = cmds[k.node]
                 if k.node == "recorder":
-                    rj = bag / gaps.SIDECAR_NAME
-                    rj.unlink(missing_ok=True)   # reindex recomputes it from the crashed files: the prefix's gaps
-                    reindex(bag, log=lambda s: log(f"[chaos] reindex: {s}"))
-                    rep = json.loads(rj.read_text())
-                    k.prefix_lossless = all(rep["topics"].get(t, {}).get("missing_steps", 1) == 0
-                                            for t in PREFIX_TOPICS)
-                    rj.rename(out / f"recording_before_kill_{lives['recorder']}.json")
+                    # the restart waits for the repair only; the crashed part's gaps are read while the run goes
+                    # on (the appending recorder writes the whole bag's recording.json at its close)
+                    (bag / gaps.SIDECAR_NAME).unlink(missing_ok=True)
+                    doc = reindex(bag, log=lambda s: log(f"[chaos] reindex: {s}"), gap_report=False)
+                    crashed = [bag / f for f in doc["rosbag2_bagfile_information"]["relative_file_paths"]]
+                    life = lives["recorder"]
                     cmd = cmd + ["--append"]
                 p = start(k.node, cmd)
                 needle = "resumed at plant step" if k.node == "drive_cycle" else READY[k.node]
@@ -344,7 +343,11 @@ def run(seed: int, sim_s: float, out: Path, kills: list[str], controller: str = 
                 # the node is up; its recovery (grant back, first output) follows within about a second of wall
                 not_before = monitor.step + RECOVERY_SPACING_STEPS
                 if k.node == "recorder":   # the crashed part, repaired, read by every reader (while the run goes on)
-                    def _check(k=k):
+                    def _check(k=k, crashed=crashed, life=life):
+                        rep = gaps.report_of_files(crashed)
+                        k.prefix_lossless = all(rep["topics"].get(t, {}).get("missing_steps", 1) == 0
+                                                for t in PREFIX_TOPICS)
+                        (out / f"recording_before_kill_{life}.json").write_text(json.dumps(rep, indent=1))
                         k.readable, why = _interop_check(bag)
                         if why:
                             k.note += why

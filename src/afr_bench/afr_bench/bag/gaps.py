@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import typestore as ts
 from .typestore import EVENT_TOPICS
 
 SIDECAR_NAME = "recording.json"
@@ -151,3 +152,33 @@ def write_sidecar(bag_dir: Path, doc: dict) -> Path:
     tmp.write_text(json.dumps(doc, indent=2, sort_keys=True), encoding="utf-8")
     tmp.replace(path)
     return path
+
+
+def file_feed(tracker: StepTracker, scan):
+    """A per-message callback for ``salvage.scan`` that feeds each message's step counter to ``tracker``
+    (``scan``: the FileScan the scan fills, whose channels and schemas name each message's topic and type)."""
+    kinds: dict[int, tuple[str, str | None]] = {}
+
+    def feed(cid: int, _log_ns: int, data) -> None:
+        k = kinds.get(cid)
+        if k is None:
+            ch = scan.channels.get(cid)
+            if ch is None:
+                return
+            sch = scan.schemas.get(ch.schema_id)
+            typ = sch.name if sch else ""
+            k = kinds[cid] = (ch.topic, typ if ts.known_type(typ) else None)
+        tracker.add(k[0], ts.step_of(k[1], data) if k[1] else None)
+    return feed
+
+
+def report_of_files(files: list[Path]) -> dict:
+    """The step-gap report over the messages of ``files``, read back from disk (each up to its last complete
+    record). Scans records without building message objects (bag/salvage.py): ~3x faster than the reader."""
+    from .reader import FileScan
+    from .salvage import scan
+    tracker = StepTracker()
+    for p in files:
+        fs = FileScan(Path(p))
+        scan(Path(p), file_feed(tracker, fs), fs)
+    return tracker.report()

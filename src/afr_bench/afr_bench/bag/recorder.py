@@ -99,12 +99,7 @@ def _qos_dict_from_endpoint(info) -> dict:
 
 def whole_bag_report(files: list[Path]) -> dict:
     """The step-gap report (gaps.StepTracker) over the messages of ``files``, read back from disk."""
-    from .reader import iter_file
-    tracker = gaps.StepTracker()
-    for p in files:
-        for m in iter_file(p):
-            tracker.add(m.topic, ts.step_of(m.typename, m.data) if ts.known_type(m.typename) else None)
-    return tracker.report()
+    return gaps.report_of_files(files)
 
 
 def _take(sub):

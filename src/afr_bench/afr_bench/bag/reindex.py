@@ -174,30 +174,15 @@ def _old_metadata(bag_dir: Path, log) -> dict | None:
         return None
 
 
-def _step_feed(scan: FileScan, tracker: gaps.StepTracker):
-    """The scan's per-message callback that feeds each message's step counter to the gap tracker."""
-    kinds: dict[int, tuple[str, str | None]] = {}
-
-    def feed(cid: int, _log_ns: int, data) -> None:
-        k = kinds.get(cid)
-        if k is None:
-            ch = scan.channels.get(cid)
-            if ch is None:
-                return
-            sch = scan.schemas.get(ch.schema_id)
-            typ = sch.name if sch else ""
-            k = kinds[cid] = (ch.topic, typ if ts.known_type(typ) else None)
-        tracker.add(k[0], ts.step_of(k[1], data) if k[1] else None)
-    return feed
-
-
 def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = True, log=print,
-            salvage: bool = True) -> dict:
+            salvage: bool = True, gap_report: bool = True) -> dict:
     """Repair truncated files, make every record agree, rebuild metadata.yaml. Returns the new metadata.
 
     ``compression``: chunk compression of rewritten files (zstd|lz4|none); None keeps each file's own (that of
     its first chunk; zstd for a file without one). Given, a truncated file is rewritten in it.
     ``salvage``: repair a file that is only cut short by keeping its complete chunks (False: rewrite it).
+    ``gap_report``: recompute a missing ``recording.json`` (False: leave it missing -- a recorder appending to the
+    bag writes the whole bag's at its close; the step counters are the slow part of a reindex).
     """
     bag_dir = Path(bag_dir)
     if not bag_dir.is_dir():
@@ -216,11 +201,11 @@ def reindex(bag_dir: str | Path, compression: str | None = None, backup: bool = 
     scans: list[FileScan] = []
     layouts: list[sv.Layout] = []
     finfo: list[md.FileInfo] = []
-    recompute_gaps = not (bag_dir / gaps.SIDECAR_NAME).exists()
+    recompute_gaps = gap_report and not (bag_dir / gaps.SIDECAR_NAME).exists()
     tracker = gaps.StepTracker()
     for p in files:
         scan, fi = FileScan(p), md.FileInfo(path=p.name)
-        on_message = _step_feed(scan, tracker) if recompute_gaps else None
+        on_message = gaps.file_feed(tracker, scan) if recompute_gaps else None
         scan, lay = sv.scan(p, on_message, scan)
         fi.count, fi.start_ns, fi.end_ns = scan.message_count, lay.start_ns, lay.end_ns
         counts = Counter()
@@ -296,9 +281,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-backup", action="store_true", help="do not keep rewritten originals as .mcap.orig")
     ap.add_argument("--rewrite", action="store_true",
                     help="rewrite a truncated file message by message instead of keeping its complete chunks")
+    ap.add_argument("--no-gap-report", action="store_true",
+                    help="do not recompute a missing recording.json (a recorder appending later writes it)")
     a = ap.parse_args(argv)
     try:
-        reindex(a.bag, a.compression, backup=not a.no_backup, salvage=not a.rewrite)
+        reindex(a.bag, a.compression, backup=not a.no_backup, salvage=not a.rewrite, gap_report=not a.no_gap_report)
     except ValueError as exc:
         print(f"reindex: {exc}", file=sys.stderr)
         return 2
