@@ -216,3 +216,27 @@ def test_orphan_messages_and_time_zero(tmp_path):
     assert any("rewriting" in s for s in logs), logs
     msgs = _messages(bag / "o_0.mcap")
     assert [m[1] for m in msgs] == list(range(len(msgs))) and msgs[0][1] == 0
+
+
+def test_the_step_report_of_files_is_the_readers(tmp_path):
+    """gaps.report_of_files (records scanned) equals a StepTracker fed by the message reader (iter_file) on a
+    crashed bag with gaps, and reindex(gap_report=False) leaves a missing recording.json missing."""
+    from afr_bench.bag import typestore as T
+    from afr_bench.bag.reader import iter_file
+    crashed = tmp_path / "crash"
+    sigkill_writer(crashed, ready_at=300, kill_after_s=0.2)
+    RX.reindex(crashed, log=lambda s: None, gap_report=False)
+    assert not (crashed / gaps.SIDECAR_NAME).exists()
+    files = sorted(crashed.glob("*.mcap"))
+    ref = gaps.StepTracker()
+    for p in files:
+        for m in iter_file(p):
+            ref.add(m.topic, T.step_of(m.typename, m.data) if T.known_type(m.typename) else None)
+    got = gaps.report_of_files(files)
+    assert got == ref.report() and got["topics"]["/plant/throttle_cmd"]["messages"] > 300
+    # a bag with a hole: both see the same missing range
+    bag = tmp_path / "holes"
+    from bagtest_util import write_small_bag
+    write_small_bag(bag, steps=120, skip={("/engine/state", k) for k in range(40, 50)})
+    rep = gaps.report_of_files(sorted(bag.glob("*.mcap")))
+    assert rep["topics"]["/engine/state"]["missing_ranges"] == [[40, 49]] and not rep["lossless"]
