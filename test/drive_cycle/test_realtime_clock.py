@@ -107,7 +107,8 @@ def test_a_jump_of_max_unseen_is_replayed_and_one_more_is_not():
     c.on_state(0, 1.0)
     a = c.on_state(MAX_UNSEEN_STEPS + 2, 1.01)
     assert a.replay is None and a.dropped_unseen == MAX_UNSEEN_STEPS + 1
-    assert a.time_s == pytest.approx(DT)
+    assert a.time_s == pytest.approx(DT) and a.previous == 0      # the log names the step it jumped from
+    assert c.on_state(MAX_UNSEEN_STEPS + 3, 1.02).previous == MAX_UNSEEN_STEPS + 2
 
 
 def test_replay_periods_give_each_step_its_profile_time():

@@ -102,7 +102,6 @@ class DriveCycleNode(Node):
         self.last_step: int | None = None
         self.last_cmd: InputCommand | None = None
         self.done = False
-        self._answered: int | None = None   # real time: the newest answered step (for the logs)
         # real time: which state or wall-clock tick is answered (raises ValueError naming a bad parameter)
         self.clock = RealtimeClock(self.dt_s, float(gp("plant_wait_s")), float(gp("plant_silence_s")),
                                    time.monotonic())
@@ -228,14 +227,13 @@ class DriveCycleNode(Node):
             log.warning(f"plant state {ans.step} after {ans.restarted_after}: a restarted plant, answered afresh "
                         f"(the scenario goes on at {ans.time_s:.2f} s)")
         if ans.dropped_unseen:
-            log.warning(f"plant state {ans.step} after {self._answered}: {ans.dropped_unseen} steps not replayed")
+            log.warning(f"plant state {ans.step} after {ans.previous}: {ans.dropped_unseen} steps not replayed")
         if ans.replay is not None:
             outputs = outputs_from_state(msg)
             for step, t_s in ans.replay.periods(self.dt_s):   # the profile stays on the plant's time
                 self.profile.command(step, t_s, None, outputs)
             log.warning(f"plant steps {ans.replay.first_step}..{ans.step - 1} never arrived: the profile "
                         f"advanced over them", throttle_duration_sec=5.0)
-        self._answered = ans.step
         self._answer(ans.step, ans.time_s, msg)
 
     def _on_silence_check(self) -> None:

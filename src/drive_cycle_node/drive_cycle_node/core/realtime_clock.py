@@ -47,6 +47,7 @@ class Answer:
     replay: Optional[Replay] = None
     restarted_after: Optional[int] = None   # the last answered step before a restarted plant's state
     dropped_unseen: int = 0                 # a jump too long to replay: steps skipped over without the profile
+    previous: Optional[int] = None          # the step answered before this one (None: the first answer)
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,8 @@ class RealtimeClock:
         self._state_t, self.newest_step = now_s, k
         ticks, self.ticks_since_state = self.ticks_since_state, 0
         self.free_running = False
-        last, restarted_after = self.last_step, None
+        previous = last = self.last_step
+        restarted_after = None
         if last is not None and (k < last - RESTART_BACK_STEPS or (k == 0 and last > 0)):
             restarted_after, last = last, None
         if last is not None and k <= last:
@@ -92,7 +94,7 @@ class RealtimeClock:
             replay = Replay(last + 1, self.k_rt, unseen)
             self.k_rt += unseen
         self.last_step = k
-        ans = Answer(k, self.k_rt * self.dt_s, replay, restarted_after, dropped)
+        ans = Answer(k, self.k_rt * self.dt_s, replay, restarted_after, dropped, previous)
         self.k_rt += 1
         return ans
 
