@@ -35,6 +35,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -102,6 +103,25 @@ def whole_bag_report(files: list[Path]) -> dict:
     return gaps.report_of_files(files)
 
 
+@dataclass(eq=False)
+class _Reader:
+    """One subscription the recorder takes messages from (``req``: the QoS it asked for)."""
+    sub: object
+    topic: str
+    typ: str
+    req: Request
+
+
+@dataclass(eq=False)
+class _Retiring:
+    """A subscription replaced by a weaker one: drained until the replacement matched the ``publishers`` the
+    graph had when it was made (or 10 s passed)."""
+    old: _Reader
+    new: _Reader
+    since_s: float
+    publishers: int
+
+
 def _take(sub):
     """The next (raw bytes, message info) a subscription holds, or None."""
     with sub.handle:
@@ -128,10 +148,10 @@ class Recorder:
         self.queue_depth = int(queue_depth)
         self.qos_check_s = float(qos_check_s)
         self._next_qos_check = 0.0
-        self._subs: list = []           # [sub, topic, typ, request], the ones taken from
-        self._retiring: list = []       # [old sub, its replacement, since, publishers then]: drained until matched
+        self._subs: list[_Reader] = []          # the ones taken from
+        self._retiring: list[_Retiring] = []    # replaced ones, drained until their replacement matched
         self.catch_up = CatchUp()
-        self._catch_up_subs: dict[str, list] = {}   # topic -> its open transient-local reader (also in _subs)
+        self._catch_up_subs: dict[str, _Reader] = {}   # topic -> its open transient-local reader (also in _subs)
         self.received = 0
         self.appending = bool(writer.previous_files)
         self._live_topics: set[str] = set()   # topics that got a sample in this session
@@ -160,7 +180,7 @@ class Recorder:
         from afr_hil_common.ros_qos import offer_of   # imports rclpy: not at module level
         return [offer_of(i) for i in self._publishers(topic)]
 
-    def _subscribe(self, name: str, typ: str, req: Request, depth: int | None = None) -> list:
+    def _subscribe(self, name: str, typ: str, req: Request, depth: int | None = None) -> "_Reader":
         from afr_hil_common.ros_qos import reader_qos
         # Depth: the DDS reader acknowledges a sample when it lands in its history (middleware thread), not
         # when Python takes it, so a deep reader history absorbs stalls of this process (GC, CPU contention,
@@ -168,31 +188,30 @@ class Recorder:
         qos = reader_qos(req, self.queue_depth if depth is None else depth)
         sub = self.node.create_subscription(ts.rclpy_class(typ), name, functools.partial(self._on_msg, name, typ),
                                             qos, raw=True)
-        return [sub, name, typ, req]
+        return _Reader(sub, name, typ, req)
 
     def _check_qos(self, now: float) -> None:
         """Replace a subscription that a publisher cannot match; retire replaced ones once their successor has
         matched every publisher (or after 10 s). Open and close the catch-up readers of the per-step topics."""
         from afr_hil_common.ros_qos import offer_of
-        catching = {id(e[0]) for e in self._catch_up_subs.values()}
-        pending = {id(x) for r in self._retiring for x in r[:2]}   # replaced, or replacing and not yet matched
-        for entry in list(self._subs):
-            sub, name, typ, req = entry
-            if id(sub) in catching or id(sub) in pending:
+        catching = {id(r) for r in self._catch_up_subs.values()}
+        pending = {id(x) for r in self._retiring for x in (r.old, r.new)}   # replaced, or replacing, not matched
+        for reader in list(self._subs):
+            if id(reader) in catching or id(reader) in pending:
                 continue
-            offers = self._offers(name)
-            weaker = step_down(req, offers)
+            offers = self._offers(reader.topic)
+            weaker = step_down(reader.req, offers)
             if weaker is None:
                 continue
-            new = self._subscribe(name, typ, weaker)
+            new = self._subscribe(reader.topic, reader.typ, weaker)
             self._subs.append(new)
-            self._retiring.append([sub, new[0], now, len(offers)])
-            print(f"[record] {name}: a publisher offers less than {req.describe()}; now also subscribed "
-                  f"{weaker.describe()} (samples a late reader misses from it are not in the bag)", flush=True)
+            self._retiring.append(_Retiring(reader, new, now, len(offers)))
+            print(f"[record] {reader.topic}: a publisher offers less than {reader.req.describe()}; now also "
+                  f"subscribed {weaker.describe()} (samples a late reader misses from it are not in the bag)",
+                  flush=True)
         for r in list(self._retiring):
-            old, new_sub, since, n_pubs = r
-            if new_sub.handle.get_publisher_count() >= n_pubs or now - since > 10.0:
-                self._retire(old)
+            if r.new.sub.handle.get_publisher_count() >= r.publishers or now - r.since_s > 10.0:
+                self._retire(r.old)
                 self._retiring.remove(r)
         opened = []
         for name, typ in self.topics.items():
@@ -205,31 +224,30 @@ class Recorder:
             ids = [tuple(i.endpoint_gid) for i in infos]
             if self.catch_up.on_graph(name, now, ids, bool(offers) and all(o.transient_local and o.reliable
                                                                             for o in offers)):
-                entry = self._subscribe(name, typ, Request(reliable=True, transient_local=True),
-                                        depth=max(self.queue_depth, WRITER_DEPTH * (len(infos) + 1)))
-                self._subs.append(entry)
-                self._catch_up_subs[name] = entry
+                reader = self._subscribe(name, typ, Request(reliable=True, transient_local=True),
+                                         depth=max(self.queue_depth, WRITER_DEPTH * (len(infos) + 1)))
+                self._subs.append(reader)
+                self._catch_up_subs[name] = reader
                 opened.append(name)
         if opened:
             print(f"[record] new publisher(s) on {', '.join(opened)}: reading their writers' history", flush=True)
-        for name, entry in list(self._catch_up_subs.items()):
-            if self.catch_up.on_match_count(name, now, entry[0].handle.get_publisher_count()):
-                self._retire(entry[0])
+        for name, reader in list(self._catch_up_subs.items()):
+            if self.catch_up.on_match_count(name, now, reader.sub.handle.get_publisher_count()):
+                self._retire(reader)
                 del self._catch_up_subs[name]
 
-    def _retire(self, sub) -> None:
-        """Take what ``sub`` still holds, then destroy it."""
-        self._drain(sub)
-        self._subs = [e for e in self._subs if e[0] is not sub]
-        self.node.destroy_subscription(sub)
+    def _retire(self, reader: "_Reader") -> None:
+        """Take what ``reader`` still holds, then destroy its subscription."""
+        self._drain(reader)
+        self._subs = [r for r in self._subs if r is not reader]
+        self.node.destroy_subscription(reader.sub)
 
-    def _drain(self, sub) -> None:
-        entry = next((e for e in self._subs if e[0] is sub), None)
-        while entry is not None:
-            got = _take(sub)
+    def _drain(self, reader: "_Reader") -> None:
+        while True:
+            got = _take(reader.sub)
             if got is None:
                 return
-            self._on_msg(entry[1], entry[2], *got)
+            self._on_msg(reader.topic, reader.typ, *got)
 
     def _offer_publishers_qos(self, topic: str) -> None:
         """Before the topic is created in the bag: its QoS list = the publishers matched now (rosbag2's rule)."""
@@ -288,10 +306,10 @@ class Recorder:
                         return
                     print(f"[record] QoS check failed ({exc!r}); recording goes on", flush=True)
                 self._next_qos_check = time.monotonic() + self.qos_check_s
-            for sub, topic, typ, _req in list(self._subs):
+            for reader in list(self._subs):
                 for _ in range(1000):  # bounded so one busy topic cannot starve the others
                     try:
-                        got = _take(sub)
+                        got = _take(reader.sub)
                     except Exception as exc:  # the context shut down (by a caller: signals are ours) ends it
                         if stopped_by_shutdown(exc, self.node.context):
                             return
@@ -299,7 +317,7 @@ class Recorder:
                     if got is None:
                         break
                     data, info = got
-                    self._on_msg(topic, typ, data, info)
+                    self._on_msg(reader.topic, reader.typ, data, info)
                     n += 1
             now = time.monotonic()
             if n:
