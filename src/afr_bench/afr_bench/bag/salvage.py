@@ -24,8 +24,9 @@ from typing import Callable
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, MessageIndex, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, MessageIndex, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
+from mcap.stream_reader import get_chunk_data_stream
 
 from .reader import FileScan
 
@@ -65,16 +66,12 @@ class Layout:
     unsupported: str | None = None      # why write_repaired cannot use this layout (None: it can)
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "zstd":
-        import zstandard
-        return zstandard.decompress(data, size)
-    if compression == "lz4":
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    if compression == "":
-        return data
-    raise ValueError(f"chunk compression {compression!r}")
+def _decompress(compression: str, data: bytes, size: int, crc: int = 0) -> bytes:
+    """A chunk's records, decompressed by mcap (zstd, lz4 or none) and checked against ``crc`` (0: none)."""
+    stream, n = get_chunk_data_stream(Chunk(compression=compression, data=data, message_end_time=0,
+                                            message_start_time=0, uncompressed_crc=crc, uncompressed_size=size),
+                                      validate_crc=True)
+    return stream.read(n) if n else b""
 
 
 def _read(cls, content: bytes):
@@ -173,11 +170,9 @@ def _chunk(pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
     compression = bytes(body[32:32 + clen]).decode()
     (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
     d0 = 40 + clen
-    data = _decompress(compression, bytes(body[d0:d0 + dlen]), usize)
+    data = _decompress(compression, bytes(body[d0:d0 + dlen]), usize, ucrc)
     if len(data) != usize:
-        raise ValueError(f"decompressed {len(data)} bytes, the chunk says {usize}")
-    if ucrc and zlib.crc32(data) != ucrc:
-        raise ValueError("uncompressed CRC mismatch")
+        raise ValueError(f"decompressed {len(data)} bytes, the chunk says {usize} ({compression!r})")
     info = ChunkInfo(pos, end - pos, start_ns, end_ns, compression, dlen, usize)
     view, p, n = memoryview(data), 0, len(data)
     while p + 9 <= n:
