@@ -437,31 +437,6 @@ def test_a_restarted_node_tracks_the_watchdog_fuel_before_its_first_command():
     assert [a.step for a in out if isinstance(a, PublishCommand)] == [10]
 
 
-def test_a_restarted_node_tracks_the_newest_steady_step_not_a_tip_in():
-    """The same restart, with steps 8 and 9 in a throttle transient (the air path moved since the step before):
-    the node tracks step 7, the newest steady one, whose watchdog fuel is the engine's steady need (chaos seed 6:
-    the tip-in's first step had the MAF 4x the idle's, and a PID that tracked it came back at its +35 % trim
-    limit). Success: one track, (7, watchdog fuel of 7). With no steady step, or no rule, the newest is tracked."""
-    moving = {8, 9}
-    for steady, want in ((lambda a, b: b not in moving, 7), (lambda a, b: False, 9), (None, 9)):
-        m = HandoverMachine("/b", "pid", FakeController(1e-3), Clock(), watchdog_fuel=watchdog_fuel, steady=steady)
-        for k in range(10):
-            m.on_sensors(k, k, 0.01)
-        assert m.on_lifecycle_activate()[0]
-        m.on_sensors(10, 10, 0.01)
-        assert m.ctrl.tracked == [(want, watchdog_fuel(want))] and m.ctrl.steps == [10]
-
-
-def test_air_path_steady_by_hand():
-    """0.05 deg and 0.2 % of MAP per 10-ms step are still; a 1.8 deg tip-in step or 6 % of MAP are not; a NaN or
-    zero reading is never steady."""
-    from afr_hil_common.lockstep import air_path_steady
-    assert air_path_steady(30e3, 30.05e3, 8.58, 8.62)
-    assert not air_path_steady(30e3, 30e3, 8.58, 10.38)           # the throttle moved (chaos seed 6, step 4878)
-    assert not air_path_steady(30e3, 31.9e3, 10.38, 10.38)        # the manifold filling
-    assert not air_path_steady(float("nan"), 30e3, 8.0, 8.0) and not air_path_steady(0.0, 30e3, 8.0, 8.0)
-
-
 def test_a_standby_switched_in_after_the_active_node_died_continues_from_the_watchdog_fuel():
     """A answered 0..4 and died; nobody answered 5 and 6 (the plant held A's command, then fuelled on its
     watchdog) and B, switched in, answers 7 (the waiting step). Success: B tracked A's commands 0..4, then step 6

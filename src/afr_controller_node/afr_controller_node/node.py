@@ -36,7 +36,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from afr_hil_common.rt import apply_from_env
-from afr_hil_common.lockstep import CONTROL_DT_S, air_path_steady, fallback_fuel_kg_s
+from afr_hil_common.lockstep import CONTROL_DT_S, fallback_fuel_kg_s
 from afr_hil_common.ros_qos import DIAGNOSIS_QOS, LOCKSTEP_QOS, STATUS_QOS, WRITER_QOS
 from afr_hil_common.sensors import sensors_from_wire
 from afr_hil_common.units import g_s_to_kg_s, kg_s_to_g_s
@@ -137,10 +137,8 @@ class AfrControllerNode(LifecycleNode):
         except (ValueError, OSError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
-        self.machine = HandoverMachine(
-            self.fqn, self.kind, self.ctrl, time.monotonic,
-            watchdog_fuel=lambda s: fallback_fuel_kg_s(s.maf_kg_s, afr_stoich),
-            steady=lambda a, b: air_path_steady(a.p_man_pa, b.p_man_pa, a.throttle_deg, b.throttle_deg))
+        self.machine = HandoverMachine(self.fqn, self.kind, self.ctrl, time.monotonic,
+                                       watchdog_fuel=lambda s: fallback_fuel_kg_s(s.maf_kg_s, afr_stoich))
         self.cmd_pub = self.create_lifecycle_publisher(InjectorCommand, "/plant/injector_cmd", WRITER_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "/controller/status", STATUS_QOS)
         self.diag_pub = self.create_publisher(DiagnosisStatus, "/controller/diagnosis", DIAGNOSIS_QOS)

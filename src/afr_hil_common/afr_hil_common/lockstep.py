@@ -26,21 +26,6 @@ REPUBLISH_S = 2.0                # a step still unanswered after this is publish
 PEER_DEAD_AFTER_S = 2.5          # a controller peer silent and absent from the graph this long counts as dead
 
 
-# a step whose throttle and manifold pressure barely moved since the step before: the air-flow meter reads the
-# cylinders' air there (no manifold filling or emptying), so the watchdog's MAF fuel is the engine's steady need
-STEADY_THROTTLE_DEG = 0.05      # per 10 ms step
-STEADY_MAP_REL = 0.002          # |p_k / p_(k-1) - 1| per step (0.2 /s)
-
-
-def air_path_steady(p_prev_pa: float, p_pa: float, throttle_prev_deg: float, throttle_deg: float) -> bool:
-    """Whether the air path held still between two consecutive steps' sensors (MAP [Pa], throttle [deg])."""
-    try:
-        return (abs(throttle_deg - throttle_prev_deg) <= STEADY_THROTTLE_DEG
-                and p_prev_pa > 0.0 and abs(p_pa / p_prev_pa - 1.0) <= STEADY_MAP_REL)
-    except (TypeError, ZeroDivisionError):
-        return False
-
-
 def fallback_fuel_kg_s(maf_kg_s: float, afr_stoich: float) -> float:
     """The plant watchdog's fuel for a step without a command [kg/s]: open-loop stoichiometric fuel from the air
     flow through the throttle (the plant applies it; a controller taking the injector over tracks it)."""

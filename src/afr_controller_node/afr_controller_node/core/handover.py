@@ -90,15 +90,11 @@ class Reply:
 
 class HandoverMachine:
     def __init__(self, fqn: str, kind: str, controller: Any, clock: Callable[[], float],
-                 watchdog_fuel: Callable[[Any], float] | None = None,
-                 steady: Callable[[Any, Any], bool] | None = None):
+                 watchdog_fuel: Callable[[Any], float] | None = None):
         """``watchdog_fuel(sensors) -> kg/s``: the fuel the plant's watchdog applies to a step nobody answered
-        (the bench's documented fallback: stoichiometric fuel from the air-flow meter); None = not tracked.
-        ``steady(sensors_before, sensors) -> bool``: whether the air path held still between two consecutive
-        steps (then the watchdog's fuel is the engine's steady need; None = every step counts as steady)."""
+        (the bench's documented fallback: stoichiometric fuel from the air-flow meter); None = not tracked."""
         self.fqn, self.kind, self.ctrl, self.clock = fqn, kind, controller, clock
         self.watchdog_fuel = watchdog_fuel
-        self.steady = steady
         self.active = False
         self.shut_down = False
         self.last_step = -1                # last step answered or tracked
@@ -337,15 +333,13 @@ class HandoverMachine:
         this node knows is tracked with that command (the plant holds it there; a silent owner's up to its
         ``watchdog_steps`` - 1 steps, a plant parameter the ECU side does not know: one is assumed). A fresh node
         that holds no earlier step (it came up while the plant waited on this one) tracks this step's own sensors
-        (``current``). Of several such steps the newest steady one is tracked (``steady``): in a throttle
-        transient the MAF reads the manifold filling, and a PID that tracked the watchdog's fuel of a tip-in's
-        first step came back with its trim at the +35 % limit (lambda 0.80-0.82 for 15 steps, docs/CHAOS.md)."""
+        (``current``)."""
         if self.watchdog_fuel is None:
             return
         gaps = [j for j in self.sensors_buf
                 if max(self.last_step, self.others_last_step) < j < before_step and j not in self.cmd_buf]
         if gaps:
-            j = self._newest_steady(gaps)
+            j = max(gaps)
             s, dt = self.sensors_buf.pop(j)
         elif current is not None and self.last_step < 0 and self.others_last_step < before_step - 1:
             j, (s, dt) = before_step - 1, current
@@ -361,20 +355,6 @@ class HandoverMachine:
             return
         self.ctrl.track(s, fuel, dt)
         self.last_step, self.last_command_kg_s = j, fuel
-
-    def _newest_steady(self, gaps: list[int]) -> int:
-        """The newest of ``gaps`` whose sensors and the step before's show a still air path; the newest gap if
-        none does, or when it cannot be judged (no ``steady`` rule, the step before not held)."""
-        newest = max(gaps)
-        if self.steady is None or newest - 1 not in self.sensors_buf:
-            return newest
-        for j in sorted(gaps, reverse=True):
-            before = self.sensors_buf.get(j - 1)
-            if before is None:
-                break
-            if self.steady(before[0], self.sensors_buf[j][0]):
-                return j
-        return newest
 
     def _track_pending(self, before_step: int | None = None) -> None:
         """Track every buffered (sensors j, applied command j) pair in step order (j < before_step)."""
