@@ -16,7 +16,7 @@ import yaml
 
 from afr_bench.bag import metadata as md
 from afr_bench.bag import reindex as RX
-from afr_bench.bag.recorder import whole_bag_report
+from afr_bench.bag.gaps import report_of_files
 from afr_bench.bag.writer import BagWriter, WriterOptions
 
 HERE = Path(__file__).resolve().parent
@@ -58,7 +58,7 @@ def test_append_after_sigkill_and_reindex(tmp_path):
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
            for t in info["topics_with_message_count"]}
     assert qos[INJ] == md.normalize_qos(QOS2)
-    rep = whole_bag_report([bag / p for p in info["relative_file_paths"]])
+    rep = report_of_files([bag / p for p in info["relative_file_paths"]])
     th = rep["topics"]["/plant/throttle_cmd"]
     assert not rep["lossless"] and th["missing_ranges"] == [[n1, k0 - 1]] and th["missing_steps"] == k0 - n1
 

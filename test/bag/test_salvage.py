@@ -51,7 +51,7 @@ def test_a_sigkilled_recording_is_repaired_keeping_its_chunks(tmp_path):
     name = "crash_0.mcap"
     fs, lay = SV.scan(crashed / name)
     assert not fs.complete and fs.truncated and lay.unsupported is None
-    assert (a / name).read_bytes()[:lay.cut - 200] == (crashed / name).read_bytes()[:lay.cut - 200]
+    assert (a / name).read_bytes()[:lay.cut] == (crashed / name).read_bytes()[:lay.cut]   # every complete record
     got, want = _messages(a / name), _messages(b / name)
     assert len(got) > 400 * len(TOPIC_MAKERS) and got == want           # the same messages, in the same order
     with open(a / name, "rb") as f:

@@ -98,11 +98,6 @@ def _qos_dict_from_endpoint(info) -> dict:
     }
 
 
-def whole_bag_report(files: list[Path]) -> dict:
-    """The step-gap report (gaps.StepTracker) over the messages of ``files``, read back from disk."""
-    return gaps.report_of_files(files)
-
-
 @dataclass(eq=False)
 class _Reader:
     """One subscription the recorder takes messages from (``req``: the QoS it asked for)."""
@@ -343,7 +338,7 @@ class Recorder:
                 self._offer_publishers_qos(topic)
         self.writer.close()
         if self.writer.previous_files:   # appended: the report covers every file (the crash gap included)
-            whole = whole_bag_report([self.writer.dir / f.path for f in self.writer.files])
+            whole = gaps.report_of_files([self.writer.dir / f.path for f in self.writer.files])
             whole.update(bag=rep["bag"], received_messages=rep["received_messages"], appended=True,
                          duplicates_dropped=rep["duplicates_dropped"],
                          duplicates_in_appended_bag=rep["duplicates_in_appended_bag"],

@@ -164,7 +164,8 @@ def _has_footer(buf: bytes) -> bool:
     return summary_start <= f and zlib.crc32(buf[summary_start:f + 9 + 16]) == crc
 
 
-def _chunk(pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
+def _open_chunk(body) -> tuple[int, int, str, int, bytes]:
+    """A Chunk record's content: (message start, end [ns], compression, compressed size, its records)."""
     start_ns, end_ns, usize, ucrc = _CHUNK_HEAD.unpack_from(body, 0)
     (clen,) = struct.unpack_from("<I", body, 28)
     compression = bytes(body[32:32 + clen]).decode()
@@ -173,7 +174,12 @@ def _chunk(pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
     data = _decompress(compression, bytes(body[d0:d0 + dlen]), usize, ucrc)
     if len(data) != usize:
         raise ValueError(f"decompressed {len(data)} bytes, the chunk says {usize} ({compression!r})")
-    info = ChunkInfo(pos, end - pos, start_ns, end_ns, compression, dlen, usize)
+    return start_ns, end_ns, compression, dlen, data
+
+
+def _chunk(pos, end, body, fs: FileScan, lay: Layout, on_message) -> ChunkInfo:
+    start_ns, end_ns, compression, dlen, data = _open_chunk(body)
+    info = ChunkInfo(pos, end - pos, start_ns, end_ns, compression, dlen, len(data))
     view, p, n = memoryview(data), 0, len(data)
     while p + 9 <= n:
         op, ln = _REC.unpack_from(data, p)
@@ -217,10 +223,7 @@ def _message(fs: FileScan, lay: Layout, chunk: ChunkInfo | None, buf, start: int
 def _message_indexes(raw: bytes, c: ChunkInfo) -> bytes:
     """MessageIndex records for chunk ``c`` (one per channel: log time, offset of the record in the chunk's
     uncompressed records), as mcap's Writer puts after a chunk; sets ``c.index_offsets``/``index_length``."""
-    body = raw[c.offset + 9:c.offset + c.length]
-    (clen,) = struct.unpack_from("<I", body, 28)
-    d0 = 40 + clen
-    data = _decompress(c.compression, body[d0:d0 + c.compressed_size], c.uncompressed_size)
+    data = _open_chunk(memoryview(raw)[c.offset + 9:c.offset + c.length])[4]
     entries: dict[int, list[tuple[int, int]]] = {}
     p = 0
     while p + 9 <= len(data):
